@@ -60,13 +60,15 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_cod
     Mutates: ``fbuf`` (T, N, 3) and ``tbuf`` (T, N, 3) per-thread force/torque accumulators (must be zero on
     entry), ``hist_t``/``hist_r`` (N, cap, 3) tangential spring [m] / rolling torque [N m] per list entry
     (zeroed when a contact opens), ``diag`` (T, 4): [max overlap / min radius, index i of that pair,
-    number of contacts, 0]. ``cdt_cap`` scales the CDT anti-reversal cap (1; inf = LIGGGHTS' plain CDT).
+    number of contacts, elastic energy of the normal springs [J] (Hertz 2/5 F_n delta, Hooke 1/2 F_n delta)].
+    ``cdt_cap`` scales the CDT anti-reversal cap (1; inf = LIGGGHTS' plain CDT).
     """
     nthreads = bounds.shape[0] - 1
     for t in prange(nthreads):
         worst = 0.0
         worst_i = -1.0
         ncontacts = 0.0
+        e_el = 0.0
         for i in range(bounds[t], bounds[t + 1]):
             if not alive[i]:
                 continue
@@ -150,6 +152,7 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_cod
                     n0, n1, n2, delta, vr0, vr1, vr2, wr0, wr1, wr2, R_eff, m_eff, R_eff, I_eff,
                     E_tab[a, b], G_tab[a, b], dn_tab[a, b], dt_tab[a, b], hd_tab[a, b], mu_tab[a, b], mur_tab[a, b],
                     model, rolling, history, v_char, dt, s0, s1, s2, q0, q1, q2)
+                e_el += fel * delta
                 if history:
                     hist_t[i, k, 0] = s0
                     hist_t[i, k, 1] = s1
@@ -183,6 +186,7 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_cod
         diag[t, 0] = worst
         diag[t, 1] = worst_i
         diag[t, 2] = ncontacts
+        diag[t, 3] = e_el * (0.4 if model == MODEL_HERTZ else 0.5)
 
 
 @njit(**NJIT)
@@ -215,7 +219,7 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
     Verlet); wall history ``wh_n`` (N, K, 3) contact normal, ``wh_t`` spring [m], ``wh_r`` rolling torque
     [N m], ``wh_touch`` (N, K) int32 mesh id + 1 of an active slot (0 = free); ``diag`` (T, 6):
     [max wall overlap / radius, its particle index, wall contacts, max speed^2, particles behind a one-sided
-    wall, the index of one]; ``mesh_force`` (T, M, 3)
+    wall, the index of one, elastic energy of the wall contacts' normal springs [J]]; ``mesh_force`` (T, M, 3)
     per-thread force the particles exert on each mesh [N] (summed by the caller: wall load, load cells).
     """
     nthreads = bounds.shape[0] - 1
@@ -228,6 +232,7 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
         vmax2 = 0.0
         n_behind = 0.0
         behind_i = -1.0
+        e_el = 0.0
         used = np.zeros(kslots, np.bool_)
         for mm in range(mesh_force.shape[1]):
             mesh_force[t, mm, 0] = 0.0
@@ -316,6 +321,7 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
                         n0, n1, n2, delta, vr0, vr1, vr2, w[i, 0], w[i, 1], w[i, 2], ri, mi, ri, cdt_cap * inertia[i],
                         E_tab[a, bm], G_tab[a, bm], dn_tab[a, bm], dt_tab[a, bm], hd_tab[a, bm], mu_tab[a, bm],
                         mur_tab[a, bm], model, rolling, history, v_char, dt, s0, s1, s2, r0, r1, r2)
+                    e_el += fel * delta
                     if slot >= 0:
                         used[slot] = True
                         wh_touch[i, slot] = mesh + 1
@@ -371,3 +377,4 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
         diag[t, 3] = vmax2
         diag[t, 4] = n_behind
         diag[t, 5] = behind_i
+        diag[t, 6] = e_el * (0.4 if model == MODEL_HERTZ else 0.5)

@@ -244,6 +244,17 @@ class Simulation:
         return float(0.5 * np.sum(s.mass_kg[a] * np.sum(s.velocity_m_s[a] ** 2, axis=1))
                      + 0.5 * np.sum(s.inertia_kg_m2[a] * np.sum(s.angular_velocity_rad_s[a] ** 2, axis=1)))
 
+    def elastic_energy_j(self):
+        """Energy [J] stored in the normal springs of the particle-particle and particle-wall contacts at the last
+        force evaluation (Hertz: 8/15 E* sqrt(R*) delta^(5/2) = 2/5 F_n delta; Hooke: 1/2 k_n delta^2)."""
+        return float(self._pair_diag[:, 3].sum() + self._wall_diag[:, 6].sum())
+
+    def potential_energy_j(self):
+        """Gravitational potential energy [J] of the alive particles, -sum m g.x (zero at the origin)."""
+        s = self.state
+        a = s.alive
+        return float(-np.sum(s.mass_kg[a] * (s.position_m[a] @ self.gravity)))
+
     def n_alive(self):
         return int(np.count_nonzero(self.state.alive))
 
@@ -469,7 +480,7 @@ class Simulation:
             self.fbuf = np.zeros((T, n, 3))
             self.tbuf = np.zeros((T, n, 3))
             self._pair_diag = np.zeros((T, 4))
-            self._wall_diag = np.zeros((T, 6))
+            self._wall_diag = np.zeros((T, 7))
             self._kd_out = np.zeros((T, 2))
         if self._mesh_force is None or self._mesh_force.shape[0] != T:
             self._mesh_force = np.zeros((T, max(len(self.walls.meshes), 1), 3))

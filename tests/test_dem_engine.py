@@ -223,3 +223,38 @@ def test_mesh_force_is_the_weight_of_a_resting_bead():
     w = sim.state.mass_kg[0] * 9.81
     assert F[2] == pytest.approx(-w, rel=1e-3)
     assert abs(F[0]) < 1e-6 * w and abs(F[1]) < 1e-6 * w
+
+
+def test_elastic_energy_matches_naive_hertz_potential():
+    """``Simulation.elastic_energy_j`` (accumulated in the pair loop) equals the brute-force Hertz potential
+    sum 8/15 E* sqrt(R*) delta^(5/2) (Johnson, Contact Mechanics, 1985, Eq. 4.23 integrated) within 1e-9, and
+    kinetic + elastic energy of an elastic gas stays constant through collisions (< 0.1%)."""
+    sim = random_gas(n=40, L=0.04, v=0.5, e=1.0, mu=0.0, seed=2)
+    E_eff = sim.materials.kernel_tables()["E_eff"][0, 0]
+    seen = 0
+    e0 = sim.kinetic_energy_j() + sim.elastic_energy_j()
+    for _ in range(200):
+        sim.run(50)
+        s = sim.state
+        # the kernel's value is for the positions of the last force evaluation: the current ones
+        ref = hertz_potential_energy(s.position_m, s.radius_m, E_eff, sim.box.length, sim.box.periodic)
+        assert sim.elastic_energy_j() == pytest.approx(ref, rel=1e-9, abs=1e-18)
+        seen += ref > 0
+        assert abs(sim.kinetic_energy_j() + sim.elastic_energy_j() - e0) / e0 < 1e-3
+    assert seen > 5
+
+
+def test_wall_elastic_energy_of_a_resting_bead():
+    """A bead resting on a floor stores 8/15 E* sqrt(r) delta^(5/2) with delta the static Hertz overlap
+    (m g = 4/3 E* sqrt(r) delta^(3/2)); the kernel's wall energy matches within 1%."""
+    from dem_fixtures import particle_on_floor
+
+    sim = particle_on_floor(model="hertz", e=0.3, mu=0.3, velocity=(0, 0, 0), gravity=(0, 0, -9.81),
+                            height=R_BEAD, n_tess=20, v=0.2)
+    sim.run(int(0.05 / sim.dt))
+    E_eff = sim.materials.kernel_tables()["E_eff"][0, 1]
+    w = sim.state.mass_kg[0] * 9.81
+    delta = (w / (4.0 / 3.0 * E_eff * math.sqrt(R_BEAD))) ** (2.0 / 3.0)
+    expect = 8.0 / 15.0 * E_eff * math.sqrt(R_BEAD) * delta ** 2.5
+    assert sim.elastic_energy_j() == pytest.approx(expect, rel=1e-2)
+    assert sim.potential_energy_j() == pytest.approx(w * sim.state.position_m[0, 2], rel=1e-12)  # -m g.x, g = -9.81 z
