@@ -139,3 +139,230 @@ def epsd_torque(m0, m1, m2, n0, n1, n2, wr0, wr1, wr2, dt, kn, fn_elastic, R_rol
             m1 *= s
             m2 *= s
     return m0, m1, m2, m0, m1, m2
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Block laws: the same laws over a block of contacts in struct-of-arrays rows, written branch-free (min/max and
+# boolean masks instead of if/else, no table gathers) so LLVM vectorises each loop (AVX2/AVX-512: measured 3x
+# faster per contact than the scalar laws above on this machine). The pair loop (dem.forces) gathers up to
+# BLOCK contacts into a per-thread buffer ``cb`` (NROWS * BLOCK float64, row r of contact c at r * BLOCK + c),
+# runs the block laws it needs, then scatters the forces. BLOCK is a compile-time constant on purpose: constant
+# row offsets are what lets LLVM prove that the rows do not overlap, and so vectorise.
+# The scalar laws above stay the reference (tests compare both) and serve the wall loop.
+# ---------------------------------------------------------------------------------------------------------------
+BLOCK = 64
+_TINY = 1e-200  # guards 0/0 in the branch-free forms (a spring of 1e-100 m is far below any physical length)
+# inputs written by the gather pass
+R_D0, R_D1, R_D2, R_RS, R_RI, R_RJ, R_MI, R_MJ, R_II, R_IJ = range(10)
+R_DV0, R_DV1, R_DV2, R_A0, R_A1, R_A2, R_WR0, R_WR1, R_WR2 = range(10, 19)  # v_i - v_j, r_i w_i + r_j w_j, w_i - w_j
+R_S0, R_S1, R_S2, R_Q0, R_Q1, R_Q2 = range(19, 25)                        # tangential spring [m], EPSD torque [N m]
+R_E, R_G, R_DN, R_DT, R_HD, R_MU, R_MUR = range(25, 32)                   # pair constants (materials.kernel_tables)
+# intermediates and outputs
+R_N0, R_N1, R_N2, R_DELTA, R_REFF, R_MEFF, R_VN, R_VT0, R_VT1, R_VT2 = range(32, 42)
+R_FEL, R_GN, R_KT, R_GT, R_KN, R_FN = range(42, 48)
+R_F0, R_F1, R_F2, R_M0, R_M1, R_M2, R_C0, R_C1, R_C2, R_FRAC, R_EEL = range(48, 59)
+NROWS = 59
+
+
+@njit(**NJIT)
+def geometry_block(nc, cb):
+    """Unit normal n (i -> j), overlap delta [m], R* [m], m* [kg], normal approach speed vn and tangential slip
+    vt of i's contact point relative to j's [m/s] (vr = v_i - v_j + (r_i w_i + r_j w_j) x n). Writes rows
+    R_N*, R_DELTA, R_REFF, R_MEFF, R_VN, R_VT*."""
+    for c in range(nc):
+        d0 = cb[R_D0 * BLOCK + c]
+        d1 = cb[R_D1 * BLOCK + c]
+        d2 = cb[R_D2 * BLOCK + c]
+        ri = cb[R_RI * BLOCK + c]
+        rj = cb[R_RJ * BLOCK + c]
+        rs = ri + rj
+        mi = cb[R_MI * BLOCK + c]
+        mj = cb[R_MJ * BLOCK + c]
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        inv = 1.0 / dist
+        n0 = d0 * inv
+        n1 = d1 * inv
+        n2 = d2 * inv
+        a0 = cb[R_A0 * BLOCK + c]
+        a1 = cb[R_A1 * BLOCK + c]
+        a2 = cb[R_A2 * BLOCK + c]
+        vr0 = cb[R_DV0 * BLOCK + c] + (a1 * n2 - a2 * n1)
+        vr1 = cb[R_DV1 * BLOCK + c] + (a2 * n0 - a0 * n2)
+        vr2 = cb[R_DV2 * BLOCK + c] + (a0 * n1 - a1 * n0)
+        vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+        cb[R_N0 * BLOCK + c] = n0
+        cb[R_N1 * BLOCK + c] = n1
+        cb[R_N2 * BLOCK + c] = n2
+        cb[R_DELTA * BLOCK + c] = rs - dist
+        cb[R_REFF * BLOCK + c] = ri * rj / rs
+        cb[R_MEFF * BLOCK + c] = mi * mj / (mi + mj)
+        cb[R_VN * BLOCK + c] = vn
+        cb[R_VT0 * BLOCK + c] = vr0 - vn * n0
+        cb[R_VT1 * BLOCK + c] = vr1 - vn * n1
+        cb[R_VT2 * BLOCK + c] = vr2 - vn * n2
+
+
+@njit(**NJIT)
+def hertz_block(nc, cb):
+    """:func:`hertz_coefficients` over a block, plus the normal force F = -(fel + gamma_n vn) n. Writes R_FEL,
+    R_GN, R_KT, R_GT, R_KN, R_FN, R_F*."""
+    for c in range(nc):
+        delta = cb[R_DELTA * BLOCK + c]
+        srd = math.sqrt(cb[R_REFF * BLOCK + c] * delta)
+        kn = 4.0 / 3.0 * cb[R_E * BLOCK + c] * srd
+        q = math.sqrt(srd * cb[R_MEFF * BLOCK + c])
+        gn = cb[R_DN * BLOCK + c] * q
+        fel = kn * delta
+        fn = fel + gn * cb[R_VN * BLOCK + c]
+        cb[R_FEL * BLOCK + c] = fel
+        cb[R_GN * BLOCK + c] = gn
+        cb[R_KT * BLOCK + c] = 8.0 * cb[R_G * BLOCK + c] * srd
+        cb[R_GT * BLOCK + c] = cb[R_DT * BLOCK + c] * q
+        cb[R_KN * BLOCK + c] = kn
+        cb[R_FN * BLOCK + c] = fn
+        cb[R_F0 * BLOCK + c] = -fn * cb[R_N0 * BLOCK + c]
+        cb[R_F1 * BLOCK + c] = -fn * cb[R_N1 * BLOCK + c]
+        cb[R_F2 * BLOCK + c] = -fn * cb[R_N2 * BLOCK + c]
+
+
+@njit(**NJIT)
+def hooke_block(nc, cb, v_char):
+    """:func:`hooke_coefficients` over a block (the fifth root is a scalar pow: Hooke is not vectorised), plus
+    the normal force. Writes the rows :func:`hertz_block` writes."""
+    for c in range(nc):
+        delta = cb[R_DELTA * BLOCK + c]
+        fel, gn, kt, gt, kn = hooke_coefficients(delta, cb[R_REFF * BLOCK + c], cb[R_MEFF * BLOCK + c],
+                                                 cb[R_E * BLOCK + c], v_char, cb[R_HD * BLOCK + c])
+        fn = fel + gn * cb[R_VN * BLOCK + c]
+        cb[R_FEL * BLOCK + c] = fel
+        cb[R_GN * BLOCK + c] = gn
+        cb[R_KT * BLOCK + c] = kt
+        cb[R_GT * BLOCK + c] = gt
+        cb[R_KN * BLOCK + c] = kn
+        cb[R_FN * BLOCK + c] = fn
+        cb[R_F0 * BLOCK + c] = -fn * cb[R_N0 * BLOCK + c]
+        cb[R_F1 * BLOCK + c] = -fn * cb[R_N1 * BLOCK + c]
+        cb[R_F2 * BLOCK + c] = -fn * cb[R_N2 * BLOCK + c]
+
+
+@njit(**NJIT)
+def tangential_history_block(nc, cb, dt):
+    """:func:`tangential_history` (thesis Eq. 57) over a block, branch-free: the spring s (rows R_S*) is rotated
+    onto the tangent plane keeping its length, incremented by vt dt, and scaled by min(1, mu |F_n| / (k_t |s|));
+    the damping acts only while sticking. Adds F_t to R_F*, writes R_S*."""
+    for c in range(nc):
+        n0 = cb[R_N0 * BLOCK + c]
+        n1 = cb[R_N1 * BLOCK + c]
+        n2 = cb[R_N2 * BLOCK + c]
+        vt0 = cb[R_VT0 * BLOCK + c]
+        vt1 = cb[R_VT1 * BLOCK + c]
+        vt2 = cb[R_VT2 * BLOCK + c]
+        s0 = cb[R_S0 * BLOCK + c]
+        s1 = cb[R_S1 * BLOCK + c]
+        s2 = cb[R_S2 * BLOCK + c]
+        kt = cb[R_KT * BLOCK + c]
+        mag2 = s0 * s0 + s1 * s1 + s2 * s2
+        sn = s0 * n0 + s1 * n1 + s2 * n2
+        p0 = s0 - sn * n0
+        p1 = s1 - sn * n1
+        p2 = s2 - sn * n2
+        pm2 = p0 * p0 + p1 * p1 + p2 * p2
+        scale = math.sqrt(mag2 / max(pm2, _TINY))  # (pm2 = 0: p = 0, the spring vanishes as in the scalar law)
+        s0 = p0 * scale + vt0 * dt
+        s1 = p1 * scale + vt1 * dt
+        s2 = p2 * scale + vt2 * dt
+        smag = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        f_fric = cb[R_MU * BLOCK + c] * abs(cb[R_FN * BLOCK + c])
+        f_spring = kt * smag
+        ratio = min(f_fric / max(f_spring, _TINY), 1.0)
+        g = cb[R_GT * BLOCK + c] * (f_spring <= f_fric)
+        s0 *= ratio
+        s1 *= ratio
+        s2 *= ratio
+        cb[R_S0 * BLOCK + c] = s0
+        cb[R_S1 * BLOCK + c] = s1
+        cb[R_S2 * BLOCK + c] = s2
+        cb[R_F0 * BLOCK + c] -= kt * s0 + g * vt0
+        cb[R_F1 * BLOCK + c] -= kt * s1 + g * vt1
+        cb[R_F2 * BLOCK + c] -= kt * s2 + g * vt2
+
+
+@njit(**NJIT)
+def cdt_block(nc, cb, dt, cdt_cap):
+    """:func:`cdt_torque` (thesis Eq. 43-45) over a block: M = -min(mu_r R* F_n, |w_rel| I_eff / dt) w_rel/|w_rel|
+    with I_eff = cdt_cap I_i I_j / (I_i + I_j) (cdt_cap must be finite: 1e200 stands for 'no cap'). Writes R_M*."""
+    inv_dt = 1.0 / dt
+    for c in range(nc):
+        w0 = cb[R_WR0 * BLOCK + c]
+        w1 = cb[R_WR1 * BLOCK + c]
+        w2 = cb[R_WR2 * BLOCK + c]
+        Ii = cb[R_II * BLOCK + c]
+        Ij = cb[R_IJ * BLOCK + c]
+        wmag = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        m = min(cb[R_MUR * BLOCK + c] * cb[R_REFF * BLOCK + c] * max(cb[R_FEL * BLOCK + c], 0.0),
+                wmag * (cdt_cap * Ii * Ij / (Ii + Ij)) * inv_dt)
+        sw = -m / max(wmag, _TINY)
+        cb[R_M0 * BLOCK + c] = sw * w0
+        cb[R_M1 * BLOCK + c] = sw * w1
+        cb[R_M2 * BLOCK + c] = sw * w2
+
+
+@njit(**NJIT)
+def epsd_block(nc, cb, dt):
+    """:func:`epsd_torque` over a block: the stored torque (rows R_Q*) is rotated onto the tangent plane,
+    incremented by -k_r w_roll dt (k_r = 2.25 k_n mu_r^2 R*^2) and capped at mu_r R* F_n. Writes R_Q*, R_M*."""
+    for c in range(nc):
+        n0 = cb[R_N0 * BLOCK + c]
+        n1 = cb[R_N1 * BLOCK + c]
+        n2 = cb[R_N2 * BLOCK + c]
+        q0 = cb[R_Q0 * BLOCK + c]
+        q1 = cb[R_Q1 * BLOCK + c]
+        q2 = cb[R_Q2 * BLOCK + c]
+        w0 = cb[R_WR0 * BLOCK + c]
+        w1 = cb[R_WR1 * BLOCK + c]
+        w2 = cb[R_WR2 * BLOCK + c]
+        mur = cb[R_MUR * BLOCK + c]
+        R = cb[R_REFF * BLOCK + c]
+        mag2 = q0 * q0 + q1 * q1 + q2 * q2
+        qn = q0 * n0 + q1 * n1 + q2 * n2
+        p0 = q0 - qn * n0
+        p1 = q1 - qn * n1
+        p2 = q2 - qn * n2
+        pm2 = p0 * p0 + p1 * p1 + p2 * p2
+        scale = math.sqrt(mag2 / max(pm2, _TINY))
+        wn = w0 * n0 + w1 * n1 + w2 * n2
+        kr_dt = 2.25 * cb[R_KN * BLOCK + c] * mur * mur * R * R * dt
+        q0 = p0 * scale - kr_dt * (w0 - wn * n0)
+        q1 = p1 * scale - kr_dt * (w1 - wn * n1)
+        q2 = p2 * scale - kr_dt * (w2 - wn * n2)
+        mmax = mur * R * max(cb[R_FEL * BLOCK + c], 0.0)
+        mag = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        r = min(mmax / max(mag, _TINY), 1.0)
+        q0 *= r
+        q1 *= r
+        q2 *= r
+        cb[R_Q0 * BLOCK + c] = q0
+        cb[R_Q1 * BLOCK + c] = q1
+        cb[R_Q2 * BLOCK + c] = q2
+        cb[R_M0 * BLOCK + c] = q0
+        cb[R_M1 * BLOCK + c] = q1
+        cb[R_M2 * BLOCK + c] = q2
+
+
+@njit(**NJIT)
+def finish_block(nc, cb):
+    """n x F (the lever of the tangential force's torque), overlap / smaller radius and F_el delta (for the
+    elastic energy). Writes R_C*, R_FRAC, R_EEL."""
+    for c in range(nc):
+        n0 = cb[R_N0 * BLOCK + c]
+        n1 = cb[R_N1 * BLOCK + c]
+        n2 = cb[R_N2 * BLOCK + c]
+        f0 = cb[R_F0 * BLOCK + c]
+        f1 = cb[R_F1 * BLOCK + c]
+        f2 = cb[R_F2 * BLOCK + c]
+        delta = cb[R_DELTA * BLOCK + c]
+        cb[R_C0 * BLOCK + c] = n1 * f2 - n2 * f1
+        cb[R_C1 * BLOCK + c] = n2 * f0 - n0 * f2
+        cb[R_C2 * BLOCK + c] = n0 * f1 - n1 * f0
+        cb[R_FRAC * BLOCK + c] = delta / min(cb[R_RI * BLOCK + c], cb[R_RJ * BLOCK + c])
+        cb[R_EEL * BLOCK + c] = cb[R_FEL * BLOCK + c] * delta

@@ -1,6 +1,12 @@
 """The one pair loop and the one wall loop (STUMPY three tiers: serial helpers, parallel kernels; the Python
 wrapper lives in :mod:`dem.simulation`).
 
+The pair loop comes in two forms with the same physics: :func:`pair_forces` (default) gathers the touching
+pairs of a thread's chunk into blocks of ``BLOCK`` contacts and runs the vectorised block laws of
+:mod:`dem.contact` on them (a new contact law = a new block function called from :func:`_pair_block`);
+:func:`pair_forces_scalar` calls the scalar laws per contact (the reference the tests compare with, and
+``Simulation(pair_kernel="scalar")`` for debugging).
+
 Parallel scheme: particle i owns its half-list entries (pairs with id_j > id_i) and their history; thread t
 processes a contiguous chunk of i and accumulates forces on i and j into its own buffer ``fbuf[t]``
 (per-thread buffers, summed serially per particle in :func:`walls_reduce_kick`), so there are no races.
@@ -12,8 +18,10 @@ import numpy as np
 from numba import njit, prange
 
 from dem.config import NJIT, NJIT_PARALLEL
-from dem.contact import (MODEL_HERTZ, ROLL_CDT, ROLL_EPSD, cdt_torque, epsd_torque, hertz_coefficients,
-                         hooke_coefficients, tangential_history)
+from dem import contact as K
+from dem.contact import (BLOCK, MODEL_HERTZ, NROWS, ROLL_CDT, ROLL_EPSD, cdt_block, cdt_torque, epsd_block,
+                         epsd_torque, finish_block, geometry_block, hertz_block, hertz_coefficients, hooke_block,
+                         hooke_coefficients, tangential_history, tangential_history_block)
 from dem.walls import behind_face, closest_point_on_triangle, feature_is_covered, feature_is_owned
 
 
@@ -52,10 +60,12 @@ def contact_law(n0, n1, n2, delta, vr0, vr1, vr2, wr0, wr1, wr2, R_eff, m_eff, R
 
 
 @njit(**NJIT_PARALLEL)
-def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift,
+def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift,
                 hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history,
                 v_char, dt, fbuf, tbuf, diag, cdt_cap):
-    """Pair contact forces over the half Verlet list (ELL layout: row i holds ``nl_count[i]`` partners).
+    """Pair contact forces over the half Verlet list (ELL layout: row i holds ``nl_count[i]`` partners), one
+    contact at a time with the scalar laws (same arguments, results and mutations as :func:`pair_forces`,
+    which is ~2x faster).
 
     Mutates: ``fbuf`` (T, N, 3) and ``tbuf`` (T, N, 3) per-thread force/torque accumulators (must be zero on
     entry), ``hist_t``/``hist_r`` (N, cap, 3) tangential spring [m] / rolling torque [N m] per list entry
@@ -187,6 +197,214 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_cod
         diag[t, 1] = worst_i
         diag[t, 2] = ncontacts
         diag[t, 3] = e_el * (0.4 if model == MODEL_HERTZ else 0.5)
+
+
+@njit(**NJIT)
+def _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap, acc):
+    """Run the block laws on the ``nc`` gathered contacts of ``cb`` and scatter the results: forces/torques into
+    ``fbuf[t]``/``tbuf[t]``, springs into ``hist_t``/``hist_r`` at (i, k) from ``ci`` (3, BLOCK) = (i, j, k).
+    Updates ``acc`` = [max overlap / min radius, its i, contacts, sum F_el delta]."""
+    geometry_block(nc, cb)
+    if model == MODEL_HERTZ:
+        hertz_block(nc, cb)
+    else:
+        hooke_block(nc, cb, v_char)
+    if history:
+        tangential_history_block(nc, cb, dt)
+    if rolling == ROLL_CDT:
+        cdt_block(nc, cb, dt, cdt_cap)
+    elif rolling == ROLL_EPSD:
+        epsd_block(nc, cb, dt)
+    finish_block(nc, cb)
+    worst = acc[0]
+    worst_i = acc[1]
+    e_el = acc[3]
+    B = BLOCK
+    for c in range(nc):
+        i = ci[0, c]
+        j = ci[1, c]
+        f0 = cb[K.R_F0 * B + c]
+        f1 = cb[K.R_F1 * B + c]
+        f2 = cb[K.R_F2 * B + c]
+        fbuf[t, i, 0] += f0
+        fbuf[t, i, 1] += f1
+        fbuf[t, i, 2] += f2
+        fbuf[t, j, 0] -= f0
+        fbuf[t, j, 1] -= f1
+        fbuf[t, j, 2] -= f2
+        # torque of the tangential force r n x F on both (same sign), rolling torque +M on i, -M on j
+        ri = cb[K.R_RI * B + c]
+        rj = cb[K.R_RJ * B + c]
+        c0 = cb[K.R_C0 * B + c]
+        c1 = cb[K.R_C1 * B + c]
+        c2 = cb[K.R_C2 * B + c]
+        if rolling != 0:
+            m0 = cb[K.R_M0 * B + c]
+            m1 = cb[K.R_M1 * B + c]
+            m2 = cb[K.R_M2 * B + c]
+        else:
+            m0 = 0.0
+            m1 = 0.0
+            m2 = 0.0
+        tbuf[t, i, 0] += ri * c0 + m0
+        tbuf[t, i, 1] += ri * c1 + m1
+        tbuf[t, i, 2] += ri * c2 + m2
+        tbuf[t, j, 0] += rj * c0 - m0
+        tbuf[t, j, 1] += rj * c1 - m1
+        tbuf[t, j, 2] += rj * c2 - m2
+        if history:
+            k = ci[2, c]
+            hist_t[i, k, 0] = cb[K.R_S0 * B + c]
+            hist_t[i, k, 1] = cb[K.R_S1 * B + c]
+            hist_t[i, k, 2] = cb[K.R_S2 * B + c]
+        if rolling == ROLL_EPSD:
+            k = ci[2, c]
+            hist_r[i, k, 0] = cb[K.R_Q0 * B + c]
+            hist_r[i, k, 1] = cb[K.R_Q1 * B + c]
+            hist_r[i, k, 2] = cb[K.R_Q2 * B + c]
+        fr = cb[K.R_FRAC * B + c]
+        if fr > worst:
+            worst = fr
+            worst_i = i
+        e_el += cb[K.R_EEL * B + c]
+    acc[0] = worst
+    acc[1] = worst_i
+    acc[2] += nc
+    acc[3] = e_el
+
+
+@njit(**NJIT)
+def _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, a, b):
+    """Write the constants of material pair (a, b) into contact slot c of the block buffer."""
+    B = BLOCK
+    cb[K.R_E * B + c] = E_tab[a, b]
+    cb[K.R_G * B + c] = G_tab[a, b]
+    cb[K.R_DN * B + c] = dn_tab[a, b]
+    cb[K.R_DT * B + c] = dt_tab[a, b]
+    cb[K.R_HD * B + c] = hd_tab[a, b]
+    cb[K.R_MU * B + c] = mu_tab[a, b]
+    cb[K.R_MUR * B + c] = mur_tab[a, b]
+
+
+@njit(**NJIT)
+def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift, hist_t, hist_r,
+                E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
+                diag, cdt_cap, uniform, cb, ci):
+    """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Scans the list, zeroes the history
+    of entries that are not touching, gathers the touching ones into ``cb``/``ci`` and runs
+    :func:`_pair_block` every BLOCK contacts. Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``,
+    ``diag[t]``, ``cb``, ``ci``."""
+    B = BLOCK
+    acc = np.zeros(4)
+    acc[1] = -1.0
+    nc = 0
+    if uniform >= 0:  # one material: every contact has the same constants; fill their rows once
+        for c in range(B):
+            _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, uniform, uniform)
+    for i in range(lo, hi):
+        if not alive[i]:
+            continue
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        ri = radius[i]
+        mi = mass[i]
+        Ii = inertia[i]
+        a = mat[i] if uniform < 0 else 0
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2]
+        wi0 = w[i, 0]
+        wi1 = w[i, 1]
+        wi2 = w[i, 2]
+        for k in range(nl_count[i]):
+            j = nl_j[i, k]
+            cc = nl_code[i, k]
+            d0 = x[j, 0] + shift[cc, 0] - xi0
+            d1 = x[j, 1] + shift[cc, 1] - xi1
+            d2 = x[j, 2] + shift[cc, 2] - xi2
+            rj = radius[j]
+            rs = ri + rj
+            if d0 * d0 + d1 * d1 + d2 * d2 >= rs * rs or not alive[j]:
+                if history and (hist_t[i, k, 0] != 0.0 or hist_t[i, k, 1] != 0.0 or hist_t[i, k, 2] != 0.0):
+                    hist_t[i, k, 0] = 0.0
+                    hist_t[i, k, 1] = 0.0
+                    hist_t[i, k, 2] = 0.0
+                if rolling == ROLL_EPSD:
+                    hist_r[i, k, 0] = 0.0
+                    hist_r[i, k, 1] = 0.0
+                    hist_r[i, k, 2] = 0.0
+                continue
+            b = mat[j] if uniform < 0 else 0
+            cb[K.R_D0 * B + nc] = d0
+            cb[K.R_D1 * B + nc] = d1
+            cb[K.R_D2 * B + nc] = d2
+            cb[K.R_RI * B + nc] = ri
+            cb[K.R_RJ * B + nc] = rj
+            cb[K.R_MI * B + nc] = mi
+            cb[K.R_MJ * B + nc] = mass[j]
+            cb[K.R_DV0 * B + nc] = vi0 - v[j, 0]
+            cb[K.R_DV1 * B + nc] = vi1 - v[j, 1]
+            cb[K.R_DV2 * B + nc] = vi2 - v[j, 2]
+            wj0 = w[j, 0]
+            wj1 = w[j, 1]
+            wj2 = w[j, 2]
+            cb[K.R_A0 * B + nc] = ri * wi0 + rj * wj0
+            cb[K.R_A1 * B + nc] = ri * wi1 + rj * wj1
+            cb[K.R_A2 * B + nc] = ri * wi2 + rj * wj2
+            if uniform < 0:  # mixed materials: the pair's constants per contact (else filled once, above)
+                _pair_constants(cb, nc, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, a, b)
+            if history:
+                cb[K.R_S0 * B + nc] = hist_t[i, k, 0]
+                cb[K.R_S1 * B + nc] = hist_t[i, k, 1]
+                cb[K.R_S2 * B + nc] = hist_t[i, k, 2]
+            if rolling != 0:
+                cb[K.R_WR0 * B + nc] = wi0 - wj0
+                cb[K.R_WR1 * B + nc] = wi1 - wj1
+                cb[K.R_WR2 * B + nc] = wi2 - wj2
+            if rolling == ROLL_CDT:
+                cb[K.R_II * B + nc] = Ii
+                cb[K.R_IJ * B + nc] = inertia[j]
+            elif rolling == ROLL_EPSD:
+                cb[K.R_Q0 * B + nc] = hist_r[i, k, 0]
+                cb[K.R_Q1 * B + nc] = hist_r[i, k, 1]
+                cb[K.R_Q2 * B + nc] = hist_r[i, k, 2]
+            ci[0, nc] = i
+            ci[1, nc] = j
+            ci[2, nc] = k
+            nc += 1
+            if nc == B:
+                _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap,
+                            acc)
+                nc = 0
+    if nc > 0:
+        _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap, acc)
+    diag[t, 0] = acc[0]
+    diag[t, 1] = acc[1]
+    diag[t, 2] = acc[2]
+    diag[t, 3] = acc[3] * (0.4 if model == MODEL_HERTZ else 0.5)
+
+
+@njit(**NJIT_PARALLEL)
+def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift,
+                hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history,
+                v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, cbuf, cibuf):
+    """Pair contact forces over the half Verlet list, vectorised in blocks of BLOCK contacts per thread.
+
+    Same arguments, results and mutations as :func:`pair_forces_scalar`, plus the per-thread gather buffers
+    ``cbuf`` (T, NROWS * BLOCK) float64 and ``cibuf`` (T, 3, BLOCK) int64 (scratch). ``cdt_cap`` must be
+    finite (1e200 = no CDT cap). ``uniform``: the material index when every particle has it (the pair constants
+    are then written once, not per contact), else -1."""
+    nthreads = bounds.shape[0] - 1
+    for t in prange(nthreads):
+        _pair_chunk(t, bounds[t], bounds[t + 1], x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code,
+                    nl_count, shift, hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model,
+                    rolling, history, v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, cbuf[t], cibuf[t])
+
+
+def pair_buffers(threads):
+    """Per-thread scratch of :func:`pair_forces`: (cbuf (T, NROWS * BLOCK), cibuf (T, 3, BLOCK))."""
+    return np.zeros((threads, NROWS * BLOCK)), np.zeros((threads, 3, BLOCK), np.int64)
 
 
 @njit(**NJIT)

@@ -15,7 +15,7 @@ import numpy as np
 
 from dem import contact as C
 from dem.errors import BlowUpError, DEMInputError, require
-from dem.forces import pair_forces, walls_reduce_kick
+from dem.forces import pair_buffers, pair_forces, pair_forces_scalar, walls_reduce_kick
 from dem.integrate import kick_drift
 from dem.materials import MaterialTable
 from dem.neighbors import build_pair_list, cell_sort, cell_strides, shift_table, transfer_history, wrap_positions
@@ -90,19 +90,24 @@ class Simulation:
     and ``max_speed_m_s`` (blow-up bounds), ``check_timestep`` (validate dt against the stability bound),
     ``sort_every`` (reorder particles by cell every this many list rebuilds, for memory locality),
     ``cdt_limiter`` (cap the CDT rolling torque so it never reverses a relative rotation within a step;
-    False = LIGGGHTS 3.8's plain CDT, which chatters around zero relative rotation).
+    False = LIGGGHTS 3.8's plain CDT, which chatters around zero relative rotation), ``pair_kernel``
+    "blocked" (vectorised block laws, default) | "scalar" (one contact at a time; the same physics, for
+    debugging and comparison).
     """
 
     def __init__(self, state: ParticleState, materials: MaterialTable, box: Box, meshes=(), dt_s=None,
                  gravity_m_s2=(0.0, 0.0, -9.81), model="hertz", rolling="off", skin_m=None, v_char_m_s=1.0,
                  threads=None, exit_plane_z_m=None, remove_below_z_m=None, max_overlap_fraction=0.5,
-                 max_speed_m_s=None, check_timestep=True, sort_every=10, cdt_limiter=True):
+                 max_speed_m_s=None, check_timestep=True, sort_every=10, cdt_limiter=True,
+                 pair_kernel="blocked"):
         self.state = state
         self.materials = materials
         self.box = box
         require(model in ("hertz", "hooke"), "model", model, "'hertz' | 'hooke'")
         require(rolling in ("off", "cdt", "epsd"), "rolling", rolling, "'off' | 'cdt' | 'epsd'")
         self.model, self.rolling = model, rolling
+        require(pair_kernel in ("blocked", "scalar"), "pair_kernel", pair_kernel, "'blocked' | 'scalar'")
+        self.pair_kernel = pair_kernel
         if state.n and state.material.max() >= materials.n:
             raise DEMInputError(f"particle material index {int(state.material.max())} is out of range: allowed 0..{materials.n - 1}")
         for m in meshes:
@@ -158,7 +163,7 @@ class Simulation:
                 f"1..{numba.config.NUMBA_NUM_THREADS}")
         require(int(sort_every) >= 1, "sort_every", sort_every, ">= 1 rebuilds")
         self.sort_every = int(sort_every)
-        self._cdt_cap = 1.0 if cdt_limiter else np.inf
+        self._cdt_cap = 1.0 if cdt_limiter else 1e200  # finite 'no cap' (the block law needs min() finite)
         self.shift = shift_table(box.length, np.array(box.periodic))
         self._periodic = np.array(box.periodic, dtype=np.bool_)
         self.step = 0
@@ -287,10 +292,14 @@ class Simulation:
         W = self.walls
         # kick=False: forces only (F(0)); a vanishing, not zero, dt keeps the CDT cap's |w| I / dt finite
         kick_dt = self.dt if kick else 1e-300
-        pair_forces(self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.radius_m, s.mass_kg,
-                    s.inertia_kg_m2, s.material, s.alive, self.nl_j, self.nl_code, self.nl_count, self.shift,
-                    self.hist_t, self.hist_r, *self._tabs, self._model_i, self._roll_i, self.history, self.v_char,
-                    self.dt, self.fbuf, self.tbuf, self._pair_diag, self._cdt_cap)
+        args = (self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.radius_m, s.mass_kg,
+                s.inertia_kg_m2, s.material, s.alive, self.nl_j, self.nl_code, self.nl_count, self.shift,
+                self.hist_t, self.hist_r, *self._tabs, self._model_i, self._roll_i, self.history, self.v_char,
+                self.dt, self.fbuf, self.tbuf, self._pair_diag, self._cdt_cap)
+        if self.pair_kernel == "blocked":
+            pair_forces(*args, self._uniform_material, *self._pair_scratch)
+        else:
+            pair_forces_scalar(*args)
         walls_reduce_kick(self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
                           s.torque_n_m, s.radius_m, s.mass_kg, s.inertia_kg_m2, s.material, s.alive, self.fbuf,
                           self.tbuf, self.wl_tri, self.wl_code, self.wl_count, self.shift, W.verts, W.tris,
@@ -460,6 +469,9 @@ class Simulation:
                 transfer_history(order, s.particle_id, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j,
                                  old_pid, old_code, old_count, old_hr, self.hist_r)
         self._build_wall_list()
+        # one particle material: the pair kernel writes the pair constants once instead of per contact
+        m = s.material[s.alive]
+        self._uniform_material = int(m[0]) if len(m) and m.min() == m.max() else -1
         if self.x_ref is None or self.x_ref.shape != s.position_m.shape:
             self.x_ref = s.position_m.copy()
         else:
@@ -480,6 +492,7 @@ class Simulation:
             self.fbuf = np.zeros((T, n, 3))
             self.tbuf = np.zeros((T, n, 3))
             self._pair_diag = np.zeros((T, 4))
+            self._pair_scratch = pair_buffers(T)
             self._wall_diag = np.zeros((T, 7))
             self._kd_out = np.zeros((T, 2))
         if self._mesh_force is None or self._mesh_force.shape[0] != T:
@@ -520,8 +533,9 @@ def warmup():
                          friction=[[0.3, 0.3], [0.3, 0.3]], rolling_friction=[[0.1, 0.1], [0.1, 0.1]])
     floor = Mesh(np.array([[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]], float),
                  np.array([[0, 1, 2], [0, 2, 3]]), material=1, name="floor")
-    for model, rolling in (("hertz", "cdt"), ("hertz", "epsd"), ("hooke", "off")):
+    for model, rolling, kernel in (("hertz", "cdt", "blocked"), ("hertz", "epsd", "blocked"), ("hooke", "off", "blocked"),
+                                   ("hertz", "cdt", "scalar")):
         st = ParticleState.from_spheres([[0.05, 0.05, 0.0051], [0.05, 0.05, 0.0152]], 0.005, 2500.0)
         sim = Simulation(st, mats, Box([0, 0, -0.05], [0.1, 0.1, 0.1], (True, True, False)), [floor],
-                         dt_s=1e-5, model=model, rolling=rolling, threads=1)
+                         dt_s=1e-5, model=model, rolling=rolling, threads=1, pair_kernel=kernel)
         sim.run(3)

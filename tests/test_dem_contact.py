@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from dem import Box, ParticleState, Simulation
+from dem import Box, MaterialTable, ParticleState, Simulation
 from dem.timestep import estimate
 
 from dem_fixtures import R_BEAD, RHO_GLASS, materials, particle_on_floor, two_particles
@@ -309,3 +309,109 @@ def test_particle_behind_one_sided_wall_is_reported(depth):
         sim = Simulation(st, materials(E=1e7), Box([-0.1, -0.1, -0.05], [0.1, 0.1, 0.2]), [floor], dt_s=2e-6,
                          threads=1, v_char_m_s=0.5, max_overlap_fraction=2.0)
         sim.run(100)
+
+
+def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=True):
+    """A jammed, spinning, periodic (x, y) cluster of polydisperse beads of two materials: every contact branch
+    (sticking, sliding, rolling capped and not) is exercised."""
+    rng = np.random.default_rng(seed)
+    L = n_side * 0.0069
+    g = (np.arange(n_side) + 0.5) * (L / n_side)
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.uniform(-2e-4, 2e-4, (n_side ** 3, 3))
+    n = len(pos)
+    radii = R_BEAD * rng.uniform(0.97, 1.03, n)
+    vel = rng.normal(0, 0.2, (n, 3))
+    omg = rng.normal(0, 30.0, (n, 3))
+    mats = MaterialTable(names=["glass", "steel"], youngs_modulus_pa=[1e6, 3e6], poisson_ratio=[0.25, 0.3],
+                         density_kg_m3=[2500.0, 7800.0], restitution=[[0.9, 0.6], [0.6, 0.5]],
+                         friction=[[mu, mu * 1.5], [mu * 1.5, mu * 0.5]],
+                         rolling_friction=[[0.1, 0.2], [0.2, 0.05]])
+    st = ParticleState.from_spheres(pos, radii, RHO_GLASS, velocity_m_s=vel, angular_velocity_rad_s=omg)
+    if two_materials:
+        st.material[::3] = 1
+    box = Box([0, 0, -0.02], [L, L, L + 0.02], (True, True, False))
+    return Simulation(st, mats, box, dt_s=2e-6, gravity_m_s2=(0, 0, -9.81), model=model, rolling=rolling,
+                      max_overlap_fraction=1.0, check_timestep=False, threads=1, pair_kernel=kernel)
+
+
+@pytest.mark.parametrize("model, rolling, mu", [("hertz", "cdt", 0.3), ("hertz", "epsd", 0.3), ("hertz", "off", 0.0),
+                                                ("hooke", "cdt", 0.3), ("hooke", "epsd", 0.5), ("hertz", "off", 0.5)])
+@pytest.mark.parametrize("two_materials", [True, False])
+def test_blocked_pair_kernel_equals_scalar_kernel(model, rolling, mu, two_materials):
+    """The vectorised block laws (dem.contact *_block, dem.forces.pair_forces) reproduce the scalar laws
+    (pair_forces_scalar, the per-contact reference) on a jammed periodic cluster: positions, spins, springs
+    and diagnostics agree to 1e-9 relative after 300 steps (round-off grows through the contact network; any
+    physics difference would be O(1))."""
+    a = _dense_cluster(model, rolling, mu, "blocked", two_materials=two_materials)
+    b = _dense_cluster(model, rolling, mu, "scalar", two_materials=two_materials)
+    contacts = 0
+    for _ in range(6):
+        a.run(50)
+        b.run(50)
+        contacts += a._pair_diag[:, 2].sum()
+        assert a._pair_diag[:, 2].sum() == b._pair_diag[:, 2].sum()
+    sa, sb = a.state, b.state
+    assert np.array_equal(sa.particle_id, sb.particle_id)
+    assert np.allclose(sa.position_m, sb.position_m, rtol=0, atol=1e-9 * R_BEAD)
+    assert np.allclose(sa.velocity_m_s, sb.velocity_m_s, rtol=1e-9, atol=1e-9 * np.abs(sb.velocity_m_s).max())
+    w_scale = np.abs(sb.angular_velocity_rad_s).max()
+    assert np.allclose(sa.angular_velocity_rad_s, sb.angular_velocity_rad_s, rtol=1e-9, atol=1e-9 * w_scale)
+    if mu > 0:
+        assert np.abs(b.hist_t).max() > 0
+        assert np.allclose(a.hist_t, b.hist_t, rtol=1e-8, atol=1e-9 * np.abs(b.hist_t).max())
+    if rolling == "epsd":
+        assert np.allclose(a.hist_r, b.hist_r, rtol=1e-8, atol=1e-9 * np.abs(b.hist_r).max())
+    assert a.elastic_energy_j() == pytest.approx(b.elastic_energy_j(), rel=1e-9)
+    assert a._pair_diag[:, 0].max() == pytest.approx(b._pair_diag[:, 0].max(), rel=1e-9)
+    assert contacts > 6 * 100  # a jammed cluster: many contacts per step
+
+
+def test_block_laws_handle_degenerate_contacts():
+    """Edge cases of the branch-free block laws against the scalar laws: a zero spring, a spring parallel to
+    n (rotated away), zero relative spin (no CDT torque), a sliding contact (spring truncated to mu F_n / k_t),
+    and a fully mobilised EPSD torque; results equal to 1e-12 relative."""
+    from dem import contact as K
+
+    B = K.BLOCK
+    cb = np.zeros(K.NROWS * B)
+    cases = [  # (spring s, relative spin w, tangential velocity)
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.1, 0.0)),
+        ((1e-5, 0.0, 0.0), (0.0, 5.0, 0.0), (0.0, 0.0, 0.0)),   # s parallel to n = x: rotated away -> 0
+        ((0.0, 2e-6, 0.0), (0.0, 0.0, 3.0), (0.0, 0.2, 0.0)),
+        ((0.0, 5e-3, 0.0), (0.0, 50.0, 0.0), (0.0, 1.0, 0.0)),  # sliding, rolling capped by mu_r R F_n
+    ]
+    n, delta, R, m, E, G = np.array([1.0, 0, 0]), 1e-5, 0.0035, 4.5e-4, 6e5, 2.4e5
+    dn, dtt, mu, mur, dt, I = -1.5, -3.0, 0.3, 0.1, 1e-6, 2e-9
+    for c, (s, wr, vt) in enumerate(cases):
+        for r, val in ((K.R_D0, 4 * R - delta), (K.R_D1, 0.0), (K.R_D2, 0.0), (K.R_RI, 2 * R), (K.R_RJ, 2 * R), (K.R_MI, 2 * m),
+                       (K.R_MJ, 2 * m), (K.R_II, 2 * I), (K.R_IJ, 2 * I), (K.R_E, E), (K.R_G, G), (K.R_DN, dn),
+                       (K.R_DT, dtt), (K.R_MU, mu), (K.R_MUR, mur)):
+            cb[r * B + c] = val
+        for a in range(3):
+            cb[(K.R_S0 + a) * B + c] = s[a]
+            cb[(K.R_WR0 + a) * B + c] = wr[a]
+            cb[(K.R_Q0 + a) * B + c] = s[a] * 1e3
+            cb[(K.R_DV0 + a) * B + c] = vt[a]
+    nc = len(cases)  # radii 2R and masses 2m each: R* = R, m* = m, I_eff = I
+    cdt = cb.copy()
+    ep = cb.copy()
+    for buf in (cdt, ep):
+        K.geometry_block(nc, buf)
+        K.hertz_block(nc, buf)
+        K.tangential_history_block(nc, buf, dt)
+    K.cdt_block(nc, cdt, dt, 1.0)
+    K.epsd_block(nc, ep, dt)
+    sliding = 0
+    for c, (s, wr, vt) in enumerate(cases):
+        fel, gn, kt, gt, kn = K.hertz_coefficients(delta, R, m, E, G, dn, dtt)
+        fn = fel + gn * 0.0
+        ft0, ft1, ft2, s0, s1, s2 = K.tangential_history(*s, *n, *vt, dt, kt, gt, mu, fn)
+        assert np.allclose([cdt[(K.R_S0 + a) * B + c] for a in range(3)], [s0, s1, s2], rtol=1e-12, atol=1e-20)
+        F = [-fn * n[0] + ft0, -fn * n[1] + ft1, -fn * n[2] + ft2]
+        assert np.allclose([cdt[(K.R_F0 + a) * B + c] for a in range(3)], F, rtol=1e-12, atol=1e-18)
+        M = K.cdt_torque(*wr, fel, R, mur, I, dt)
+        assert np.allclose([cdt[(K.R_M0 + a) * B + c] for a in range(3)], M, rtol=1e-12, atol=1e-24)
+        q = K.epsd_torque(*(np.array(s) * 1e3), *n, *wr, dt, kn, fel, R, mur)
+        assert np.allclose([ep[(K.R_M0 + a) * B + c] for a in range(3)], q[:3], rtol=1e-12, atol=1e-24)
+        sliding += kt * math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) >= mu * abs(fn) * (1 - 1e-12)
+    assert sliding >= 1
