@@ -16,6 +16,11 @@ import numba as _numba
 
 if "NUMBA_THREADING_LAYER" not in _os.environ:
     _numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+# GNU OpenMP lets idle threads spin 300,000 times (~0.1 ms) and then sleep; a neighbour-list rebuild (a few ms of
+# serial NumPy between parallel regions) puts them to sleep every ~10 steps and waking them costs more than it
+# saves. Spin ~10 ms instead (measured +5% on 2 threads); they still sleep when the engine idles. Read when
+# libgomp loads (the first parallel kernel), so it must be set here; a user's setting wins.
+_os.environ.setdefault("GOMP_SPINCOUNT", "10000000")
 
 # Numba's on-disk cache is invalidated per source file only: a kernel in forces.py that inlined a helper of
 # walls.py keeps the old helper after walls.py changes. Key the cache folder on the sources of the whole

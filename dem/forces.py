@@ -290,8 +290,10 @@ def _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab
 def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift, hist_t, hist_r,
                 E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
                 diag, cdt_cap, uniform, cb, ci):
-    """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Scans the list, zeroes the history
-    of entries that are not touching, gathers the touching ones into ``cb``/``ci`` and runs
+    """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Scans the list branch-free (every
+    entry is written to the next slot, which advances only when it touches: ~30% of the entries do not, at
+    random, and mispredicted branches cost more than the stores), zeroes the springs of entries that do not
+    touch, and runs
     :func:`_pair_block` every BLOCK contacts. Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``,
     ``diag[t]``, ``cb``, ``ci``."""
     B = BLOCK
@@ -325,16 +327,29 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_
             d2 = x[j, 2] + shift[cc, 2] - xi2
             rj = radius[j]
             rs = ri + rj
-            if d0 * d0 + d1 * d1 + d2 * d2 >= rs * rs or not alive[j]:
-                if history and (hist_t[i, k, 0] != 0.0 or hist_t[i, k, 1] != 0.0 or hist_t[i, k, 2] != 0.0):
-                    hist_t[i, k, 0] = 0.0
-                    hist_t[i, k, 1] = 0.0
-                    hist_t[i, k, 2] = 0.0
-                if rolling == ROLL_EPSD:
-                    hist_r[i, k, 0] = 0.0
-                    hist_r[i, k, 1] = 0.0
-                    hist_r[i, k, 2] = 0.0
-                continue
+            touching = (d0 * d0 + d1 * d1 + d2 * d2 < rs * rs) & alive[j]
+            if history:
+                # branch-free: every entry is gathered (slot nc is reused unless touching); a spring that is
+                # not touching is zeroed here, a touching one is overwritten with its update by the scatter
+                h0 = hist_t[i, k, 0] * touching
+                h1 = hist_t[i, k, 1] * touching
+                h2 = hist_t[i, k, 2] * touching
+                hist_t[i, k, 0] = h0
+                hist_t[i, k, 1] = h1
+                hist_t[i, k, 2] = h2
+                cb[K.R_S0 * B + nc] = h0
+                cb[K.R_S1 * B + nc] = h1
+                cb[K.R_S2 * B + nc] = h2
+            if rolling == ROLL_EPSD:
+                q0 = hist_r[i, k, 0] * touching
+                q1 = hist_r[i, k, 1] * touching
+                q2 = hist_r[i, k, 2] * touching
+                hist_r[i, k, 0] = q0
+                hist_r[i, k, 1] = q1
+                hist_r[i, k, 2] = q2
+                cb[K.R_Q0 * B + nc] = q0
+                cb[K.R_Q1 * B + nc] = q1
+                cb[K.R_Q2 * B + nc] = q2
             b = mat[j] if uniform < 0 else 0
             cb[K.R_D0 * B + nc] = d0
             cb[K.R_D1 * B + nc] = d1
@@ -354,10 +369,6 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_
             cb[K.R_A2 * B + nc] = ri * wi2 + rj * wj2
             if uniform < 0:  # mixed materials: the pair's constants per contact (else filled once, above)
                 _pair_constants(cb, nc, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, a, b)
-            if history:
-                cb[K.R_S0 * B + nc] = hist_t[i, k, 0]
-                cb[K.R_S1 * B + nc] = hist_t[i, k, 1]
-                cb[K.R_S2 * B + nc] = hist_t[i, k, 2]
             if rolling != 0:
                 cb[K.R_WR0 * B + nc] = wi0 - wj0
                 cb[K.R_WR1 * B + nc] = wi1 - wj1
@@ -365,14 +376,10 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_
             if rolling == ROLL_CDT:
                 cb[K.R_II * B + nc] = Ii
                 cb[K.R_IJ * B + nc] = inertia[j]
-            elif rolling == ROLL_EPSD:
-                cb[K.R_Q0 * B + nc] = hist_r[i, k, 0]
-                cb[K.R_Q1 * B + nc] = hist_r[i, k, 1]
-                cb[K.R_Q2 * B + nc] = hist_r[i, k, 2]
             ci[0, nc] = i
             ci[1, nc] = j
             ci[2, nc] = k
-            nc += 1
+            nc += touching
             if nc == B:
                 _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap,
                             acc)

@@ -112,6 +112,9 @@ def build_pair_list(x, radius, pid, alive, skin, periodic, box_len, glo, ginv, g
         c2 = min(max(int((x[i, 2] - glo[2]) * ginv[2]), 0), gncell[2] - 1)
         ri = radius[i]
         pi = pid[i]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
         cnt = 0
         for ox in range(-1, 2):
             nx = c0 + ox
@@ -158,18 +161,19 @@ def build_pair_list(x, radius, pid, alive, skin, periodic, box_len, glo, ginv, g
                     s1 = sy * box_len[1]
                     s2 = sz * box_len[2]
                     for jj in range(cell_start[cell], cell_start[cell + 1]):
+                        # branch-free: about half the candidates fail the id test and a random half of the rest
+                        # the distance test; unpredictable branches cost more than computing both and always
+                        # writing the slot (overwritten unless kept; an overflowing row is rebuilt larger)
                         j = cell_items[jj]
-                        if pid[j] <= pi:
-                            continue
-                        d0 = x[j, 0] + s0 - x[i, 0]
-                        d1 = x[j, 1] + s1 - x[i, 1]
-                        d2 = x[j, 2] + s2 - x[i, 2]
+                        d0 = x[j, 0] + s0 - xi0
+                        d1 = x[j, 1] + s1 - xi1
+                        d2 = x[j, 2] + s2 - xi2
                         cut = ri + radius[j] + skin
-                        if d0 * d0 + d1 * d1 + d2 * d2 < cut * cut:
-                            if cnt < cap:
-                                nl_j[i, cnt] = j
-                                nl_code[i, cnt] = code
-                            cnt += 1
+                        keep = (d0 * d0 + d1 * d1 + d2 * d2 < cut * cut) & (pid[j] > pi)
+                        slot = min(cnt, cap - 1)
+                        nl_j[i, slot] = j
+                        nl_code[i, slot] = code
+                        cnt += keep
         want[i] = cnt
         nl_count[i] = min(cnt, cap)
     best = 0

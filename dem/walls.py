@@ -368,8 +368,10 @@ def _vertex_incidence(tris, nverts):
 # --------------------------------------------------------------------------------------------------
 # triangle grid and the wall Verlet list
 class TriangleGrid:
-    """Triangles binned into a uniform (non-periodic) grid by their bounding boxes grown by ``reach`` [m], so a
-    particle (or one of its periodic images) looks into exactly one cell for its candidate triangles."""
+    """Triangles binned into a uniform (non-periodic) grid: a triangle is listed in every cell that comes within
+    ``reach`` [m] of it, so a particle (or one of its periodic images) looks into exactly one cell for its
+    candidate triangles. (Binning by the grown bounding box alone would list a large slanted hopper wall in
+    every cell of the bin's interior, and every particle would test it at every list build.)"""
 
     def __init__(self, verts, tris, reach, max_cells=2_000_000):
         self.reach = float(reach)
@@ -391,12 +393,20 @@ class TriangleGrid:
             size *= 1.5
         ncell = np.maximum(np.ceil(ext / size).astype(np.int64), 1)
         self.lo, self.ncell, self.inv = lo, ncell, ncell / ext
-        self.start, self.items = _bin_boxes(tlo, thi, lo, self.inv, ncell)
+        self.start, self.items = _bin_boxes(tlo, thi, lo, self.inv, ncell, verts, tris, self.reach)
 
 
 @njit(**NJIT)
-def _bin_boxes(tlo, thi, lo, inv, ncell):
+def _bin_boxes(tlo, thi, lo, inv, ncell, verts, tris, reach):
+    """CSR (start, items) of the triangles per cell: triangle t is in every cell of its grown bounding box whose
+    centre is within reach + half the cell diagonal of it (conservative: any point of the cell within reach of
+    the triangle passes)."""
     nf = tlo.shape[0]
+    h0 = 0.5 / inv[0]
+    h1 = 0.5 / inv[1]
+    h2 = 0.5 / inv[2]
+    grow = reach + math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+    grow2 = grow * grow
     ntot = ncell[0] * ncell[1] * ncell[2]
     counts = np.zeros(ntot + 1, np.int64)
     for pass_ in range(2):
@@ -415,6 +425,9 @@ def _bin_boxes(tlo, thi, lo, inv, ncell):
                 for cy in range(i0[1], i1[1] + 1):
                     for cz in range(i0[2], i1[2] + 1):
                         c = (cx * ncell[1] + cy) * ncell[2] + cz
+                        if point_triangle_dist2(lo[0] + (2 * cx + 1) * h0, lo[1] + (2 * cy + 1) * h1,
+                                                lo[2] + (2 * cz + 1) * h2, verts, tris, t) > grow2:
+                            continue
                         if pass_ == 0:
                             counts[c + 1] += 1
                         else:
