@@ -603,3 +603,23 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
         diag[t, 4] = n_behind
         diag[t, 5] = behind_i
         diag[t, 6] = e_el * (0.4 if model == MODEL_HERTZ else 0.5)
+
+
+@njit(cache=True)
+def diag_summary(pair_diag, wall_diag):
+    """(max pair overlap / radius, max wall overlap / radius, max speed^2 [m^2/s^2], particles behind a one-sided
+    wall) over the threads' diagnostics of :func:`pair_forces` and :func:`walls_reduce_kick`; NaN propagates."""
+    wp = 0.0
+    for t in range(pair_diag.shape[0]):
+        if not (pair_diag[t, 0] <= wp):
+            wp = pair_diag[t, 0]
+    ww = 0.0
+    v2 = 0.0
+    behind = 0.0
+    for t in range(wall_diag.shape[0]):
+        if not (wall_diag[t, 0] <= ww):
+            ww = wall_diag[t, 0]
+        if not (wall_diag[t, 3] <= v2):
+            v2 = wall_diag[t, 3]
+        behind += wall_diag[t, 4]
+    return wp, ww, v2, behind

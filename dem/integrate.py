@@ -60,3 +60,16 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
                 dmax = np.inf
         out[t, 0] = dmax
         out[t, 1] = removed
+
+
+@njit(cache=True)
+def drift_summary(out):
+    """(largest squared displacement since the last rebuild [m^2], particles removed) of :func:`kick_drift`'s
+    per-thread ``out`` (T, 2): one compiled call per step instead of two NumPy reductions (~10 us each)."""
+    dmax2 = 0.0
+    removed = 0.0
+    for t in range(out.shape[0]):
+        if not (out[t, 0] <= dmax2):  # NaN propagates (forces a rebuild, where the blow-up check names it)
+            dmax2 = out[t, 0]
+        removed += out[t, 1]
+    return dmax2, removed

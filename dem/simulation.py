@@ -15,8 +15,8 @@ import numpy as np
 
 from dem import contact as C
 from dem.errors import BlowUpError, DEMInputError, require
-from dem.forces import pair_buffers, pair_forces, pair_forces_scalar, walls_reduce_kick
-from dem.integrate import kick_drift
+from dem.forces import diag_summary, pair_buffers, pair_forces, pair_forces_scalar, walls_reduce_kick
+from dem.integrate import drift_summary, kick_drift
 from dem.materials import MaterialTable
 from dem.neighbors import build_pair_list, cell_sort, cell_strides, shift_table, transfer_history, wrap_positions
 from dem.state import ParticleState
@@ -273,9 +273,10 @@ class Simulation:
         self.time_s += self.dt
         self.step += 1
         self.particle_steps += s.n
-        if s.n and self._kd_out[:, 1].any():
+        dmax2, removed = drift_summary(self._kd_out)
+        if s.n and removed:
             self._harvest_dead()
-        dmax = math.sqrt(self._kd_out[:, 0].max()) if s.n else 0.0
+        dmax = math.sqrt(dmax2) if s.n else 0.0
         if not (dmax + self._mesh_disp <= 0.5 * self.skin):
             if not np.isfinite(dmax):
                 self._raise_blowup("non-finite position")
@@ -326,9 +327,10 @@ class Simulation:
         self.hist_t[:], self.hist_r[:], self.wh_t[:], self.wh_r[:], self.wh_n[:], self.wh_touch[:] = ht, hr, wt, wr, wn, wtouch
 
     def _check_blowup(self):
-        worst_pair = self._pair_diag[:, 0].max() if len(self._pair_diag) else 0.0
-        worst_wall = self._wall_diag[:, 0].max()
-        vmax2 = self._wall_diag[:, 3].max()
+        worst_pair, worst_wall, vmax2, behind = diag_summary(self._pair_diag, self._wall_diag)
+        if (worst_pair <= self.max_overlap_fraction and worst_wall <= self.max_overlap_fraction and behind == 0.0
+                and vmax2 <= self.max_speed * self.max_speed):
+            return  # the common case, decided in one compiled call (NaN fails every comparison)
         if worst_pair > self.max_overlap_fraction or worst_wall > self.max_overlap_fraction:
             which = self._pair_diag if worst_pair >= worst_wall else self._wall_diag
             t = int(np.argmax(which[:, 0]))
@@ -346,7 +348,7 @@ class Simulation:
                          f"velocity {self.v_char} m/s")
             self._raise_blowup(f"{kind} overlap {frac:.2f} of the radius exceeds max_overlap_fraction = "
                                f"{self.max_overlap_fraction}", index=i, cause=cause)
-        if self._wall_diag[:, 4].any():
+        if behind:
             t = int(np.argmax(self._wall_diag[:, 4]))
             cause = ("it was placed inside the wall (check the initial placement)" if self.step <= 1 else
                      f"it tunnelled through: dt = {self.dt:.3g} s too large for this E or this impact speed")
