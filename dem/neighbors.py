@@ -210,6 +210,11 @@ def transfer_history(order, pid, wrap_new, nl_j, nl_code, nl_count, old_nl_j, ol
             if sx < -1 or sx > 1 or sy < -1 or sy > 1 or sz < -1 or sz > 1:
                 continue
             want_code = (sx + 1) * 9 + (sy + 1) * 3 + (sz + 1)
+            # the same slot first: the stencil visits cells in the same order, so most entries keep their slot
+            if k < old_count[o] and old_pid[old_nl_j[o, k]] == target and old_code[o, k] == want_code:
+                for h in range(hdim):
+                    new_hist[i, k, h] = old_hist[o, k, h]
+                continue
             for m in range(old_count[o]):
                 if old_pid[old_nl_j[o, m]] == target and old_code[o, m] == want_code:
                     for h in range(hdim):

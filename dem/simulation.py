@@ -186,6 +186,7 @@ class Simulation:
         self._have_list = False
         self._rebuilds_since_sort = 0
         self._spare_hist = None
+        self._spare_list = None
         self.x_ref = None
         self.bounds = None
         self.fbuf = None
@@ -446,9 +447,16 @@ class Simulation:
             self._rebuilds_since_sort += 1
         n = s.n
         while True:
-            nl_j = np.empty((n, self._nl_cap), np.int64)
-            nl_code = np.empty((n, self._nl_cap), np.int8)
-            nl_count = np.empty(n, np.int64)
+            # reuse the list arrays of two rebuilds ago (the previous ones are still needed for the history
+            # transfer): fresh 1-2 MB arrays every ~10 steps cost page faults
+            sl = self._spare_list
+            if sl is not None and sl[0].shape[0] >= n and sl[0].shape[1] == self._nl_cap:
+                nl_j, nl_code, nl_count = sl[0][:n], sl[1][:n], sl[2][:n]
+            else:
+                nl_j = np.empty((n, self._nl_cap), np.int32)  # int32: half the memory traffic of the scans
+                nl_code = np.empty((n, self._nl_cap), np.int8)
+                nl_count = np.empty(n, np.int64)
+            self._spare_list = None
             want = build_pair_list(s.position_m, s.radius_m, s.particle_id, s.alive, self.skin, self._periodic,
                                    box.length, glo, ginv, ncell, gstride, cell_start, cell_items, nl_j, nl_code,
                                    nl_count)
@@ -456,6 +464,8 @@ class Simulation:
                 break
             self._nl_cap = int(want + 4)
         self.nl_j, self.nl_code, self.nl_count = nl_j, nl_code, nl_count
+        if have_old:
+            self._spare_list = (old_nl_j, old_code, old_count)  # free for reuse once the histories moved
         # history arrays keep their full shape even when unused (kernels pass entries by index, never read)
         # rows beyond n are never touched: keep buffers while they are large enough (n only shrinks)
         shape = (max(n, 1), self._nl_cap, 3)
@@ -482,14 +492,15 @@ class Simulation:
         self._have_list = True
         self.n_rebuilds += 1
         T = self.threads
-        if permute or self.bounds is None:
-            # per-thread chunks balanced on (list entries + 1) per particle
-            if n:
-                work = np.cumsum(self.nl_count + 1 + self.wl_count)
-                cuts = np.searchsorted(work, np.arange(1, T) * (work[-1] / T))
-                self.bounds = np.concatenate([[0], cuts, [n]]).astype(np.int64)
-            else:
-                self.bounds = np.zeros(T + 1, np.int64)
+        # per-thread chunks balanced on (list entries + 1) per alive particle, at every rebuild: particles
+        # die where the hopper drains (low indices after the cell sort, z slowest), which would leave one
+        # thread short of work until the next compaction
+        if n:
+            work = np.cumsum((self.nl_count + 1 + self.wl_count) * s.alive)
+            cuts = np.searchsorted(work, np.arange(1, T) * (work[-1] / T))
+            self.bounds = np.concatenate([[0], cuts, [n]]).astype(np.int64)
+        else:
+            self.bounds = np.zeros(T + 1, np.int64)
         if self.fbuf is None or self.fbuf.shape[0] != T or self.fbuf.shape[1] < n:
             self.fbuf = np.zeros((T, n, 3))
             self.tbuf = np.zeros((T, n, 3))
