@@ -441,7 +441,8 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
     """Wall contacts, reduction of the per-thread pair buffers, gravity and the second half kick.
 
     Mutates: ``f``/``tq`` (N, 3) total force [N] / torque [N m]; ``v``/``w`` (second half kick of velocity
-    Verlet); wall history ``wh_n`` (N, K, 3) contact normal, ``wh_t`` spring [m], ``wh_r`` rolling torque
+    Verlet); ``fbuf``/``tbuf`` cleared for the alive particles after their sum is taken (a dead particle's rows
+    are never written, so the buffers are all zero between steps); wall history ``wh_n`` (N, K, 3) contact normal, ``wh_t`` spring [m], ``wh_r`` rolling torque
     [N m], ``wh_touch`` (N, K) int32 mesh id + 1 of an active slot (0 = free); ``diag`` (T, 6):
     [max wall overlap / radius, its particle index, wall contacts, max speed^2, particles behind a one-sided
     wall, the index of one, elastic energy of the wall contacts' normal springs [J]]; ``mesh_force`` (T, M, 3)
@@ -473,12 +474,20 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
             T1 = 0.0
             T2 = 0.0
             for b in range(nbuf):
+                # read and clear in one pass (the lines are in cache now): the buffers are zero between steps,
+                # ready for the next pair_forces, with no separate zeroing sweep over T x N x 6 doubles
                 F0 += fbuf[b, i, 0]
                 F1 += fbuf[b, i, 1]
                 F2 += fbuf[b, i, 2]
                 T0 += tbuf[b, i, 0]
                 T1 += tbuf[b, i, 1]
                 T2 += tbuf[b, i, 2]
+                fbuf[b, i, 0] = 0.0
+                fbuf[b, i, 1] = 0.0
+                fbuf[b, i, 2] = 0.0
+                tbuf[b, i, 0] = 0.0
+                tbuf[b, i, 1] = 0.0
+                tbuf[b, i, 2] = 0.0
             ri = radius[i]
             mi = mass[i]
             nw = wl_count[i]

@@ -1,6 +1,6 @@
 """Velocity Verlet for translation and rotation (as LIGGGHTS ``nve/sphere``).
 
-A step is: :func:`kick_drift` (first half kick, drift, exit-plane crossings, zero the force buffers),
+A step is: :func:`kick_drift` (first half kick, drift, exit-plane crossings),
 forces (:mod:`dem.forces`), and the second half kick inside :func:`dem.forces.walls_reduce_kick`. The
 velocity-dependent contact damping sees the half-step velocity, as in LIGGGHTS.
 """
@@ -12,27 +12,19 @@ from dem.config import NJIT_PARALLEL
 
 @njit(**NJIT_PARALLEL)
 def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z, remove_z,
-               time_s, dt, fbuf, tbuf, out):
+               time_s, dt, out):
     """First half kick and drift; records exit-plane crossings and marks particles below ``remove_z`` dead.
 
     Mutates: ``v``, ``w`` (+ dt/2 F/m, dt/2 T/I), ``x`` (+ dt v), ``exit_time`` (time [s] of the first
     downward crossing of z = exit_z), ``alive`` (False below ``remove_z``; compacted out at the next rebuild),
-    ``fbuf``/``tbuf`` (zeroed), ``out`` (T, 2): [max squared displacement since the last rebuild [m^2] of
+    ``out`` (T, 2): [max squared displacement since the last rebuild [m^2] of
     alive particles, number of particles removed this step].
     """
     nthreads = bounds.shape[0] - 1
-    nbuf = fbuf.shape[0]
     for t in prange(nthreads):
         dmax = 0.0
         removed = 0.0
         for i in range(bounds[t], bounds[t + 1]):
-            for b in range(nbuf):
-                fbuf[b, i, 0] = 0.0
-                fbuf[b, i, 1] = 0.0
-                fbuf[b, i, 2] = 0.0
-                tbuf[b, i, 0] = 0.0
-                tbuf[b, i, 1] = 0.0
-                tbuf[b, i, 2] = 0.0
             if not alive[i]:
                 continue
             h = 0.5 * dt / mass[i]

@@ -270,7 +270,7 @@ class Simulation:
         t0 = time.perf_counter()
         kick_drift(self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n, s.torque_n_m,
                    s.mass_kg, s.inertia_kg_m2, s.alive, self.x_ref, s.exit_time_s, self.exit_z, self.remove_z,
-                   self.time_s, self.dt, self.fbuf, self.tbuf, self._kd_out)
+                   self.time_s, self.dt, self._kd_out)
         self.time_s += self.dt
         self.step += 1
         self.particle_steps += s.n
