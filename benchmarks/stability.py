@@ -6,10 +6,12 @@
 1. dt sweep past the velocity-Verlet stability bound (``dem.timestep.estimate(...).binding_pair.critical_dt_s``)
    with ``check_timestep=False``, on (a) an elastic frictionless periodic gas (pair contacts only) and (b) a
    small bed dropped onto a tessellated floor (gravity, walls, friction, CDT rolling). Every run ends as
-   ``stable`` (finite, energy bounded), ``detected`` (a :class:`dem.BlowUpError`: message, step, particle, cause
-   recorded) or ``FAIL`` (non-finite state, or energy grown > 2x, without a BlowUpError).
+   ``stable`` (finite, energy bounded), ``detected`` (a :class:`dem.BlowUpError` from the overlap or speed
+   bounds or from the default energy guard, :class:`dem.guards.EnergyGuard` every 100 steps: message, step,
+   particle, cause recorded) or ``FAIL`` (non-finite state, or energy grown > 2x, without a BlowUpError).
 2. Energy drift vs dt for the elastic frictionless periodic gas (``tests/dem_fixtures.random_gas``): total
-   energy = kinetic + Hertz elastic 8/15 E* sqrt(R*) delta^(5/2) (``tests/naive.hertz_potential_energy``).
+   energy = kinetic + Hertz elastic 8/15 E* sqrt(R*) delta^(5/2) (``tests/naive.hertz_potential_energy``); the
+   energy guard is off here (``energy_guard=False``): this section measures the drift it would stop on.
 3. Maximum overlap vs E for a settled small bed (periodic in x, y; tessellated floor), against the Hertz
    static estimate for the bottom layer carrying its column.
 4. Pathological starts: overlapping particles, centres behind a mesh wall, 50 m/s impacts, a mesh with
@@ -185,7 +187,7 @@ def energy_drift(P):
         t0 = time.perf_counter()
         try:
             sim = Simulation(_copy(st), mats, box, dt_s=dt, gravity_m_s2=(0, 0, 0), v_char_m_s=vc, threads=THREADS,
-                             check_timestep=False)
+                             check_timestep=False, energy_guard=False)
             e0 = energy_j(sim, E_eff)
             dev, contacts = 0.0, 0
             chunk = max(1, steps // 50)
@@ -592,7 +594,9 @@ def main(argv=None) -> int:
     md = K.header(meta, "Stability: dt past the bound, energy drift, overlaps, pathological starts", extra)
     md += ["## 1. dt swept past the stability bound (check_timestep off)", "",
            f"Each run: {P['sweep_time_s']} s of simulated time (at most {P['sweep_steps_max']} steps). "
-           "`detected` = dem.BlowUpError raised (message as recorded); `FAIL` = non-finite state or energy > 2x "
+           "`detected` = dem.BlowUpError raised (message as recorded) by the overlap or speed bounds or by the "
+           "energy guard (dem.guards.EnergyGuard, on by default, every 100 steps: total energy above its running "
+           "minimum by more than 5 % of the kinetic + elastic scale + a contact allowance x the elastic scale); `FAIL` = non-finite state or energy > 2x "
            "(gas) without one.", ""]
     md += K.table(sweep, [("system", "system", ""), ("dt_over_crit", "dt / bound", ".2f"), ("dt_over_rayleigh", "dt / t_R", ".2f"),
                           ("dt_s", "dt s", ".3g"), ("outcome", "outcome", ""), ("step", "step", ""),
@@ -600,7 +604,7 @@ def main(argv=None) -> int:
                           ("message", "BlowUpError message / note", ""), ("load_1min", "load", ".2f")])
     md += ["## 2. Energy drift vs dt (elastic frictionless periodic gas)", "",
            f"Hertz contact time t_H = {t_h:.3g} s at the characteristic speed; {P['drift_time_s']} s simulated; total "
-           f"energy = kinetic + Hertz elastic. Fitted order of max |dE/E0| in dt: "
+           f"energy = kinetic + Hertz elastic; energy guard off. Fitted order of max |dE/E0| in dt: "
            f"{'n/a' if order is None else f'{order:.2f}'} (velocity Verlet: 2 for a smooth potential; Hertz' "
            "delta^(5/2) energy is not smooth at contact onset).", ""]
     md += K.table(drift, [("steps_per_contact", "steps per t_H", "d"), ("dt_s", "dt s", ".3g"), ("dt_over_crit", "dt / bound", ".3f"),

@@ -12,6 +12,7 @@ or charts (those live in ``workbench``). Layers, one module per concept:
 - :mod:`dem.integrate` - velocity Verlet
 - :mod:`dem.timestep` - Rayleigh and Hertz time estimates, dt checks
 - :mod:`dem.simulation` - the run loop, triggers and writers
+- :mod:`dem.guards` - the energy guard, a default writer that stops a run whose energy grows
 """
 from dem.errors import DEMInputError, BlowUpError
 from dem.state import ParticleState

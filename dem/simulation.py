@@ -16,6 +16,7 @@ import numpy as np
 from dem import contact as C
 from dem.errors import BlowUpError, DEMInputError, require
 from dem.forces import pair_forces, walls_reduce_kick
+from dem.guards import EnergyGuard
 from dem.integrate import kick_drift
 from dem.materials import MaterialTable
 from dem.neighbors import build_pair_list, cell_sort, cell_strides, shift_table, transfer_history, wrap_positions
@@ -90,14 +91,23 @@ class Simulation:
     and ``max_speed_m_s`` (blow-up bounds), ``check_timestep`` (validate dt against the stability bound),
     ``sort_every`` (reorder particles by cell every this many list rebuilds, for memory locality),
     ``cdt_limiter`` (cap the CDT rolling torque so it never reverses a relative rotation within a step;
-    False = LIGGGHTS 3.8's plain CDT, which chatters around zero relative rotation).
+    False = LIGGGHTS 3.8's plain CDT, which chatters around zero relative rotation), ``energy_guard`` (True:
+    a default :class:`dem.guards.EnergyGuard` writer raises a BlowUpError when the total energy grows, as past
+    the stability bound; an EnergyGuard instance: that one; False: none; pass False when writers prescribe
+    particle velocities, which do work the guard cannot see), ``energy_guard_every`` (its call period in
+    steps, default 100; the guard is then ``sim.energy_guard``).
     """
 
     def __init__(self, state: ParticleState, materials: MaterialTable, box: Box, meshes=(), dt_s=None,
                  gravity_m_s2=(0.0, 0.0, -9.81), model="hertz", rolling="off", skin_m=None, v_char_m_s=1.0,
                  threads=None, exit_plane_z_m=None, remove_below_z_m=None, max_overlap_fraction=0.5,
-                 max_speed_m_s=None, check_timestep=True, sort_every=10, cdt_limiter=True):
+                 max_speed_m_s=None, check_timestep=True, sort_every=10, cdt_limiter=True, energy_guard=True,
+                 energy_guard_every=100):
         self.state = state
+        require(isinstance(energy_guard, (bool, EnergyGuard)), "energy_guard", energy_guard,
+                "True | False | an EnergyGuard")
+        require(isinstance(energy_guard_every, (int, np.integer)) and not isinstance(energy_guard_every, bool)
+                and energy_guard_every >= 1, "energy_guard_every", energy_guard_every, ">= 1 steps (an integer)")
         self.materials = materials
         self.box = box
         require(model in ("hertz", "hooke"), "model", model, "'hertz' | 'hooke'")
@@ -165,6 +175,9 @@ class Simulation:
         self.time_s = 0.0
         self.removed = RemovedLog()
         self.writers = []
+        # move_mesh calls and meshes switched on: wall changes whose work no contact force sees (the energy
+        # guard re-arms on them)
+        self.wall_changes = 0
         self.n_rebuilds = 0
         self.timings = {"rebuild_s": 0.0, "force_s": 0.0, "writers_s": 0.0}
         self.particle_steps = 0
@@ -187,6 +200,10 @@ class Simulation:
         self._mesh_force = None
         self._rebuild()
         self._compute_forces_initial()
+        self.energy_guard = EnergyGuard() if energy_guard is True else (energy_guard or None)
+        if self.energy_guard is not None:
+            self.energy_guard.arm(self)
+            self.add_writer(self.energy_guard, Periodic(int(energy_guard_every)))
 
     # ------------------------------------------------------------------ public API
     @property
@@ -200,7 +217,10 @@ class Simulation:
 
     def set_mesh_active(self, name, active: bool):
         """Switch a wall on or off (removing the valve). Takes effect on the next step."""
-        self.walls.meshes[self.walls.mesh_index(name)].active = bool(active)
+        m = self.walls.meshes[self.walls.mesh_index(name)]
+        if active and not m.active:
+            self.wall_changes += 1
+        m.active = bool(active)
         self.walls.refresh_state()
 
     def move_mesh(self, name, displacement_m):
@@ -208,6 +228,7 @@ class Simulation:
         together have moved more than half the skin."""
         k = self.walls.mesh_index(name)
         self.walls.translate(k, displacement_m)
+        self.wall_changes += 1
         self._mesh_disp += float(np.linalg.norm(displacement_m))
 
     def set_mesh_velocity(self, name, velocity_m_s):
@@ -220,6 +241,9 @@ class Simulation:
         number of steps done."""
         steps = int(steps)
         require(steps >= 0, "steps", steps, ">= 0")
+        guard = self.energy_guard
+        if guard is not None:
+            guard.run_starting(self)
         done = 0
         while done < steps:
             self._one_step()
@@ -232,6 +256,8 @@ class Simulation:
                 self.timings["writers_s"] += time.perf_counter() - t0
             if stop is not None and stop(self):
                 break
+        if guard is not None:
+            guard.run_ended(self)
         return done
 
     def mesh_force_n(self, name) -> np.ndarray:
@@ -239,10 +265,13 @@ class Simulation:
         return self._mesh_force[:, self.walls.mesh_index(name), :].sum(axis=0)
 
     def kinetic_energy_j(self):
+        """Translational + rotational kinetic energy [J] of the alive particles."""
         s = self.state
+        v, w, m, inertia = s.velocity_m_s, s.angular_velocity_rad_s, s.mass_kg, s.inertia_kg_m2
         a = s.alive
-        return float(0.5 * np.sum(s.mass_kg[a] * np.sum(s.velocity_m_s[a] ** 2, axis=1))
-                     + 0.5 * np.sum(s.inertia_kg_m2[a] * np.sum(s.angular_velocity_rad_s[a] ** 2, axis=1)))
+        if not a.all():  # mask only when needed: the copies cost 5x the sums at 10^4 particles (energy guard)
+            v, w, m, inertia = v[a], w[a], m[a], inertia[a]
+        return 0.5 * float(np.einsum("ij,ij->i", v, v) @ m + np.einsum("ij,ij->i", w, w) @ inertia)
 
     def elastic_energy_j(self):
         """Energy [J] stored in the normal springs of the particle-particle and particle-wall contacts at the last
@@ -252,8 +281,10 @@ class Simulation:
     def potential_energy_j(self):
         """Gravitational potential energy [J] of the alive particles, -sum m g.x (zero at the origin)."""
         s = self.state
-        a = s.alive
-        return float(-np.sum(s.mass_kg[a] * (s.position_m[a] @ self.gravity)))
+        x, m = s.position_m, s.mass_kg
+        if not s.alive.all():
+            x, m = x[s.alive], m[s.alive]
+        return float(-(m @ (x @ self.gravity)))
 
     def n_alive(self):
         return int(np.count_nonzero(self.state.alive))

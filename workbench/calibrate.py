@@ -318,7 +318,10 @@ def _new_sim(mp, st, mats, box, meshes, dt, gravity=(0.0, 0.0, 0.0)):
         warnings.simplefilter("ignore")  # dt above 20 % of the Rayleigh time: chosen, stated in TestConfig
         sim = Simulation(st, mats, box, meshes, dt_s=dt, gravity_m_s2=gravity, model=mp.model,
                          rolling=mp.rolling, threads=1, v_char_m_s=mp.characteristic_velocity_m_s,
-                         max_overlap_fraction=0.3)
+                         max_overlap_fraction=0.3,
+                         # the plates' and floors' prescribed velocities (writers) do work the energy guard
+                         # cannot see: it would trip on the servo's first velocity change
+                         energy_guard=False)
     return sim
 
 

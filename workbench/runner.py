@@ -211,7 +211,8 @@ def run_case(case, out_dir, threads=None, progress=True, stream=None) -> dict:
 
     open_step = sim.step
     snap_set = set(snap_steps)
-    sim.writers = []
+    # the drain's writers replace any earlier ones, but the energy guard stays on (draining only lowers E)
+    sim.writers = [(trig, w) for trig, w in sim.writers if w is sim.energy_guard]
     sim.add_writer(mass_writer, Periodic(mass_every, phase=open_step))
     if snap_steps:
         sim.add_writer(snapshot_writer, Periodic(1, phase=open_step))
