@@ -206,11 +206,12 @@ def feature_is_covered(i, k, q0, q1, q2, dist2, t, x, wl_tri, wl_code, wl_count,
                        mesh_active):
     """True if the closest point q of an edge/vertex contact of triangle ``t`` (entry k of particle i's wall
     list) also lies on another active triangle of the same mesh in the list that is strictly nearer, or as near
-    with a lower index. This catches what the topological test cannot: non-conforming meshes (T-junctions,
+    and either touching with its face (face contacts are never dropped, so the edge must yield) or of lower index. This catches what the topological test cannot: non-conforming meshes (T-junctions,
     slivers) where a triangle's edge runs along part of a neighbour's edge without sharing its vertices."""
-    # "the same point": within 1e-6 of the contact distance (~r); covers slivers thinner than that, whose
-    # vertices sit next to a neighbour's face point
-    on_tol = (1e-6 * math.sqrt(dist2) + 1e-15) ** 2
+    # "the same point": within 1e-4 of the contact distance (~r). A sphere cannot touch one surface at two points
+    # that close, so they are one contact; this covers slivers and T-junction gaps up to ~1e-4 r wide (a bead on
+    # a seam 7.5e-8 m from a sliver's edge felt two contacts in 20-50% of its steps with 1e-6)
+    on_tol = (1e-4 * math.sqrt(dist2) + 1e-15) ** 2
     tol = 1e-10 * dist2 + 1e-30
     ck = wl_code[i, k]
     for m in range(wl_count[i]):
@@ -226,9 +227,13 @@ def feature_is_covered(i, k, q0, q1, q2, dist2, t, x, wl_tri, wl_code, wl_count,
         e2 = q2 + shift[cm, 2] - shift[ck, 2]
         if point_triangle_dist2(e0, e1, e2, verts, tris, t2) > on_tol:
             continue
-        d2 = point_triangle_dist2(x[i, 0] + shift[cm, 0], x[i, 1] + shift[cm, 1], x[i, 2] + shift[cm, 2],
-                                  verts, tris, t2)
-        if d2 < dist2 - tol or (d2 <= dist2 + tol and t2 < t):
+        p0 = x[i, 0] + shift[cm, 0]
+        p1 = x[i, 1] + shift[cm, 1]
+        p2 = x[i, 2] + shift[cm, 2]
+        r0, r1, r2, feat2 = closest_point_on_triangle(p0, p1, p2, verts, tris, t2)
+        d2 = (r0 - p0) ** 2 + (r1 - p1) ** 2 + (r2 - p2) ** 2
+        # as near: a face contact there (never dropped itself) or the lower index keeps the contact
+        if d2 < dist2 - tol or (d2 <= dist2 + tol and (t2 < t or feat2 == 0)):
             return True
     return False
 

@@ -281,14 +281,20 @@ def _t_junction_plane():
 
 @pytest.mark.parametrize("xy", [(0.0, 0.0), (0.0, 0.02), (0.0, -0.03), (0.0, 0.01), (1e-7, 0.005)])
 def test_t_junction_and_sliver_feel_one_contact(xy):
-    """On a non-conforming floor (T-junction and a 1e-7 m sliver along the seam) a resting bead still carries
-    its weight through one contact: static Hertz overlap within 1%."""
+    """On a non-conforming floor (T-junction and a 1e-7 m sliver along the seam) a resting bead carries its
+    weight through one contact at every sampled step: static Hertz overlap within 1%."""
     g = 9.81
     mats = materials(E=1e7, e=0.3, mu=0.3)
     st = ParticleState.from_spheres([[xy[0], xy[1], R_BEAD]], R_BEAD, RHO_GLASS)
     sim = Simulation(st, mats, Box([-0.1, -0.1, -0.05], [0.1, 0.1, 0.2]), [_t_junction_plane()], dt_s=2e-6,
                      gravity_m_s2=(0, 0, -g), threads=1, v_char_m_s=0.2)
-    sim.run(int(0.15 / sim.dt))  # exactly on the seam the owning triangle can switch while it settles
+    # exactly on the seam the owning triangle can switch while it settles - but one contact at every step
+    # (a bead on the seam beside the sliver felt two in 20-50% of its steps before the face-wins rule)
+    counts = []
+    for _ in range(int(0.15 / sim.dt) // 100):
+        sim.run(100)
+        counts.append(sim._wall_diag[:, 2].sum())
+    assert set(counts) == {1.0}
     E_eff = mats.kernel_tables()["E_eff"][0, 1]
     m = sim.state.mass_kg[0]
     delta_pred = (m * g / (4.0 / 3.0 * E_eff * math.sqrt(R_BEAD))) ** (2.0 / 3.0)
