@@ -174,7 +174,7 @@ class EnergyGuard:
         s = sim.state
         m = s.mass_kg if s.alive.all() else s.mass_kg[s.alive]
         kin_el = sim.kinetic_energy_j() + sim.elastic_energy_j()
-        return kin_el + sim.potential_energy_j() + float(np.sum(m)) * float(sim.gravity @ self._corner), kin_el
+        return kin_el + sim.potential_energy_j() + float(np.sum(m)) * float(np.sum(sim.gravity * self._corner)), kin_el
 
     @staticmethod
     def lowest_corner_m(sim):

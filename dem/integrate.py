@@ -65,3 +65,19 @@ def drift_summary(out):
             dmax2 = out[t, 0]
         removed += out[t, 1]
     return dmax2, removed
+
+
+@njit(cache=True)
+def energy_terms(mass, inertia, v, w, x, alive, g):
+    """(kinetic (translational + rotational), gravitational potential -m g.x (zero at the origin)) [J] of the
+    alive particles in one serial pass. Plain loops on purpose: NumPy's matmul/einsum would call the threaded
+    BLAS, whose spinning threads take the cores from the engine's OpenMP threads (measured: a 10,000-bead
+    2-thread settle 30% slower with the energy guard's sums written as matmuls)."""
+    ke = 0.0
+    pe = 0.0
+    for i in range(mass.shape[0]):
+        if alive[i]:
+            ke += 0.5 * (mass[i] * (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+                         + inertia[i] * (w[i, 0] * w[i, 0] + w[i, 1] * w[i, 1] + w[i, 2] * w[i, 2]))
+            pe -= mass[i] * (g[0] * x[i, 0] + g[1] * x[i, 1] + g[2] * x[i, 2])
+    return ke, pe

@@ -17,7 +17,7 @@ from dem import contact as C
 from dem.errors import BlowUpError, DEMInputError, require
 from dem.forces import diag_summary, pair_buffers, pair_forces, pair_forces_scalar, walls_reduce_kick
 from dem.guards import EnergyGuard
-from dem.integrate import drift_summary, kick_drift
+from dem.integrate import drift_summary, energy_terms, kick_drift
 from dem.materials import MaterialTable
 from dem.neighbors import build_pair_list, cell_sort, cell_strides, shift_table, transfer_history, wrap_positions
 from dem.state import ParticleState
@@ -272,11 +272,8 @@ class Simulation:
     def kinetic_energy_j(self):
         """Translational + rotational kinetic energy [J] of the alive particles."""
         s = self.state
-        v, w, m, inertia = s.velocity_m_s, s.angular_velocity_rad_s, s.mass_kg, s.inertia_kg_m2
-        a = s.alive
-        if not a.all():  # mask only when needed: the copies cost 5x the sums at 10^4 particles (energy guard)
-            v, w, m, inertia = v[a], w[a], m[a], inertia[a]
-        return 0.5 * float(np.einsum("ij,ij->i", v, v) @ m + np.einsum("ij,ij->i", w, w) @ inertia)
+        return float(energy_terms(s.mass_kg, s.inertia_kg_m2, s.velocity_m_s, s.angular_velocity_rad_s,
+                                  s.position_m, s.alive, self.gravity)[0])
 
     def elastic_energy_j(self):
         """Energy [J] stored in the normal springs of the particle-particle and particle-wall contacts at the last
@@ -286,10 +283,8 @@ class Simulation:
     def potential_energy_j(self):
         """Gravitational potential energy [J] of the alive particles, -sum m g.x (zero at the origin)."""
         s = self.state
-        x, m = s.position_m, s.mass_kg
-        if not s.alive.all():
-            x, m = x[s.alive], m[s.alive]
-        return float(-(m @ (x @ self.gravity)))
+        return float(energy_terms(s.mass_kg, s.inertia_kg_m2, s.velocity_m_s, s.angular_velocity_rad_s,
+                                  s.position_m, s.alive, self.gravity)[1])
 
     def n_alive(self):
         return int(np.count_nonzero(self.state.alive))
