@@ -154,3 +154,16 @@ def test_snapshot_validation(tmp_path):
         rf.load_snapshot(p)
     assert rf.snapshot_path(tmp_path, 12).name == "snap_000012.npz"
     assert not any(n.endswith(".tmp") for n in os.listdir(tmp_path))
+
+
+def test_atomic_files_get_normal_permissions(tmp_path):
+    """Results written atomically are readable like files from open() (0666 & ~umask), not mkstemp's 0600."""
+    import os
+    import stat
+
+    from workbench.runfolder import _UMASK, write_json_atomic, write_text_atomic
+
+    p = write_text_atomic(tmp_path / "a.md", "x")
+    q = write_json_atomic(tmp_path / "b.json", {"a": 1})
+    for f in (p, q):
+        assert stat.S_IMODE(os.stat(f).st_mode) == 0o666 & ~_UMASK

@@ -98,6 +98,16 @@ def _json_default(obj: Any):
     raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
 
 
+def _process_umask() -> int:
+    # read once at import (setting and restoring it later would race with other threads creating files)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _process_umask()
+
+
 def _atomic_write(path: Path, write) -> Path:
     """Call ``write(binary_file)`` on a temp file beside ``path``, fsync it, then ``os.replace`` it."""
     path = Path(path)
@@ -109,6 +119,8 @@ def _atomic_write(path: Path, write) -> Path:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        # mkstemp makes the file 0600; a result file gets the permissions a plain open() would give it
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         try:
