@@ -165,6 +165,19 @@ NROWS = 59
 
 
 @njit(**NJIT)
+def _rotate_keeping_length(s0, s1, s2, n0, n1, n2):
+    """Branch-free :func:`rotate_onto_plane` for the block laws (inlined into their vectorised loops): the
+    part of s normal to n removed, the length kept (pm2 = 0: p = 0, the vector vanishes as in the scalar law)."""
+    mag2 = s0 * s0 + s1 * s1 + s2 * s2
+    sn = s0 * n0 + s1 * n1 + s2 * n2
+    p0 = s0 - sn * n0
+    p1 = s1 - sn * n1
+    p2 = s2 - sn * n2
+    scale = math.sqrt(mag2 / max(p0 * p0 + p1 * p1 + p2 * p2, _TINY))
+    return p0 * scale, p1 * scale, p2 * scale
+
+
+@njit(**NJIT)
 def geometry_block(nc, cb):
     """Unit normal n (i -> j), overlap delta [m], R* [m], m* [kg], normal approach speed vn and tangential slip
     vt of i's contact point relative to j's [m/s] (vr = v_i - v_j + (r_i w_i + r_j w_j) x n). Writes rows
@@ -261,16 +274,10 @@ def tangential_history_block(nc, cb, dt):
         s1 = cb[R_S1 * BLOCK + c]
         s2 = cb[R_S2 * BLOCK + c]
         kt = cb[R_KT * BLOCK + c]
-        mag2 = s0 * s0 + s1 * s1 + s2 * s2
-        sn = s0 * n0 + s1 * n1 + s2 * n2
-        p0 = s0 - sn * n0
-        p1 = s1 - sn * n1
-        p2 = s2 - sn * n2
-        pm2 = p0 * p0 + p1 * p1 + p2 * p2
-        scale = math.sqrt(mag2 / max(pm2, _TINY))  # (pm2 = 0: p = 0, the spring vanishes as in the scalar law)
-        s0 = p0 * scale + vt0 * dt
-        s1 = p1 * scale + vt1 * dt
-        s2 = p2 * scale + vt2 * dt
+        s0, s1, s2 = _rotate_keeping_length(s0, s1, s2, n0, n1, n2)
+        s0 += vt0 * dt
+        s1 += vt1 * dt
+        s2 += vt2 * dt
         smag = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
         f_fric = cb[R_MU * BLOCK + c] * abs(cb[R_FN * BLOCK + c])
         f_spring = kt * smag
@@ -323,18 +330,12 @@ def epsd_block(nc, cb, dt):
         w2 = cb[R_WR2 * BLOCK + c]
         mur = cb[R_MUR * BLOCK + c]
         R = cb[R_REFF * BLOCK + c]
-        mag2 = q0 * q0 + q1 * q1 + q2 * q2
-        qn = q0 * n0 + q1 * n1 + q2 * n2
-        p0 = q0 - qn * n0
-        p1 = q1 - qn * n1
-        p2 = q2 - qn * n2
-        pm2 = p0 * p0 + p1 * p1 + p2 * p2
-        scale = math.sqrt(mag2 / max(pm2, _TINY))
+        q0, q1, q2 = _rotate_keeping_length(q0, q1, q2, n0, n1, n2)
         wn = w0 * n0 + w1 * n1 + w2 * n2
         kr_dt = 2.25 * cb[R_KN * BLOCK + c] * mur * mur * R * R * dt
-        q0 = p0 * scale - kr_dt * (w0 - wn * n0)
-        q1 = p1 * scale - kr_dt * (w1 - wn * n1)
-        q2 = p2 * scale - kr_dt * (w2 - wn * n2)
+        q0 -= kr_dt * (w0 - wn * n0)
+        q1 -= kr_dt * (w1 - wn * n1)
+        q2 -= kr_dt * (w2 - wn * n2)
         mmax = mur * R * max(cb[R_FEL * BLOCK + c], 0.0)
         mag = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
         r = min(mmax / max(mag, _TINY), 1.0)

@@ -287,6 +287,16 @@ def _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab
 
 
 @njit(**NJIT)
+def _gather_stored(hist, i, k, touching, cb, at):
+    """Copy stored vector (i, k) of ``hist`` into rows at, at + BLOCK, at + 2 BLOCK of ``cb``, zeroing it (in
+    both) unless the pair is touching. Mutates ``hist[i, k]`` and ``cb``."""
+    for a in range(3):
+        h = hist[i, k, a] * touching
+        hist[i, k, a] = h
+        cb[at + a * BLOCK] = h
+
+
+@njit(**NJIT)
 def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift, hist_t, hist_r,
                 E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
                 diag, cdt_cap, uniform, cb, ci):
@@ -328,28 +338,12 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_
             rj = radius[j]
             rs = ri + rj
             touching = (d0 * d0 + d1 * d1 + d2 * d2 < rs * rs) & alive[j]
+            # branch-free: every entry is gathered (slot nc is reused unless touching); a stored spring that is
+            # not touching is zeroed here, a touching one is overwritten with its update by the scatter
             if history:
-                # branch-free: every entry is gathered (slot nc is reused unless touching); a spring that is
-                # not touching is zeroed here, a touching one is overwritten with its update by the scatter
-                h0 = hist_t[i, k, 0] * touching
-                h1 = hist_t[i, k, 1] * touching
-                h2 = hist_t[i, k, 2] * touching
-                hist_t[i, k, 0] = h0
-                hist_t[i, k, 1] = h1
-                hist_t[i, k, 2] = h2
-                cb[K.R_S0 * B + nc] = h0
-                cb[K.R_S1 * B + nc] = h1
-                cb[K.R_S2 * B + nc] = h2
+                _gather_stored(hist_t, i, k, touching, cb, K.R_S0 * B + nc)
             if rolling == ROLL_EPSD:
-                q0 = hist_r[i, k, 0] * touching
-                q1 = hist_r[i, k, 1] * touching
-                q2 = hist_r[i, k, 2] * touching
-                hist_r[i, k, 0] = q0
-                hist_r[i, k, 1] = q1
-                hist_r[i, k, 2] = q2
-                cb[K.R_Q0 * B + nc] = q0
-                cb[K.R_Q1 * B + nc] = q1
-                cb[K.R_Q2 * B + nc] = q2
+                _gather_stored(hist_r, i, k, touching, cb, K.R_Q0 * B + nc)
             b = mat[j] if uniform < 0 else 0
             cb[K.R_D0 * B + nc] = d0
             cb[K.R_D1 * B + nc] = d1
