@@ -216,6 +216,23 @@ def geometry_block(nc, cb):
 
 
 @njit(**NJIT)
+def _store_normal(cb, c, fel, gn, kt, gt, kn):
+    """Write a normal law's coefficients (rows R_FEL, R_GN, R_KT, R_GT, R_KN) and the normal force
+    F = -(fel + gamma_n vn) n (R_FN, R_F*) of contact c: the common tail of :func:`hertz_block` and
+    :func:`hooke_block` (inlined into their loops)."""
+    fn = fel + gn * cb[R_VN * BLOCK + c]
+    cb[R_FEL * BLOCK + c] = fel
+    cb[R_GN * BLOCK + c] = gn
+    cb[R_KT * BLOCK + c] = kt
+    cb[R_GT * BLOCK + c] = gt
+    cb[R_KN * BLOCK + c] = kn
+    cb[R_FN * BLOCK + c] = fn
+    cb[R_F0 * BLOCK + c] = -fn * cb[R_N0 * BLOCK + c]
+    cb[R_F1 * BLOCK + c] = -fn * cb[R_N1 * BLOCK + c]
+    cb[R_F2 * BLOCK + c] = -fn * cb[R_N2 * BLOCK + c]
+
+
+@njit(**NJIT)
 def hertz_block(nc, cb):
     """:func:`hertz_coefficients` over a block, plus the normal force F = -(fel + gamma_n vn) n. Writes R_FEL,
     R_GN, R_KT, R_GT, R_KN, R_FN, R_F*."""
@@ -224,18 +241,8 @@ def hertz_block(nc, cb):
         srd = math.sqrt(cb[R_REFF * BLOCK + c] * delta)
         kn = 4.0 / 3.0 * cb[R_E * BLOCK + c] * srd
         q = math.sqrt(srd * cb[R_MEFF * BLOCK + c])
-        gn = cb[R_DN * BLOCK + c] * q
-        fel = kn * delta
-        fn = fel + gn * cb[R_VN * BLOCK + c]
-        cb[R_FEL * BLOCK + c] = fel
-        cb[R_GN * BLOCK + c] = gn
-        cb[R_KT * BLOCK + c] = 8.0 * cb[R_G * BLOCK + c] * srd
-        cb[R_GT * BLOCK + c] = cb[R_DT * BLOCK + c] * q
-        cb[R_KN * BLOCK + c] = kn
-        cb[R_FN * BLOCK + c] = fn
-        cb[R_F0 * BLOCK + c] = -fn * cb[R_N0 * BLOCK + c]
-        cb[R_F1 * BLOCK + c] = -fn * cb[R_N1 * BLOCK + c]
-        cb[R_F2 * BLOCK + c] = -fn * cb[R_N2 * BLOCK + c]
+        _store_normal(cb, c, kn * delta, cb[R_DN * BLOCK + c] * q, 8.0 * cb[R_G * BLOCK + c] * srd,
+                      cb[R_DT * BLOCK + c] * q, kn)
 
 
 @njit(**NJIT)
@@ -246,16 +253,7 @@ def hooke_block(nc, cb, v_char):
         delta = cb[R_DELTA * BLOCK + c]
         fel, gn, kt, gt, kn = hooke_coefficients(delta, cb[R_REFF * BLOCK + c], cb[R_MEFF * BLOCK + c],
                                                  cb[R_E * BLOCK + c], v_char, cb[R_HD * BLOCK + c])
-        fn = fel + gn * cb[R_VN * BLOCK + c]
-        cb[R_FEL * BLOCK + c] = fel
-        cb[R_GN * BLOCK + c] = gn
-        cb[R_KT * BLOCK + c] = kt
-        cb[R_GT * BLOCK + c] = gt
-        cb[R_KN * BLOCK + c] = kn
-        cb[R_FN * BLOCK + c] = fn
-        cb[R_F0 * BLOCK + c] = -fn * cb[R_N0 * BLOCK + c]
-        cb[R_F1 * BLOCK + c] = -fn * cb[R_N1 * BLOCK + c]
-        cb[R_F2 * BLOCK + c] = -fn * cb[R_N2 * BLOCK + c]
+        _store_normal(cb, c, fel, gn, kt, gt, kn)
 
 
 @njit(**NJIT)
