@@ -1,7 +1,7 @@
 """Cell list + Verlet list with a skin, periodic on any axis (even a box only ~2 diameters thick).
 
-The list is a half list in ELL layout: row i holds partners j with ``particle_id[j] > particle_id[i]`` (a
-rule independent of array order, so histories survive reordering) and an image code c in 0..26 per entry:
+The list is a half list in ELL layout: row i holds partners j > i (array indices; the particles are sorted
+into cell order at every rebuild, so this is a half stencil) and an image code c in 0..26 per entry:
 the partner's position is ``x[j] + shift[c]`` with ``shift[c] = (sx Lx, sy Ly, sz Lz)``, c = 9(sx+1) +
 3(sy+1) + (sz+1). Positions are wrapped into the box only when the list is rebuilt, so the stored codes stay
 valid between rebuilds and non-periodic axes never pay for wrapping. With fewer than three cells along a
@@ -93,13 +93,17 @@ def cell_sort(x, alive, glo, ginv, gncell, gstride):
 
 
 @njit(**NJIT_PARALLEL)
-def build_pair_list(x, radius, pid, alive, skin, periodic, box_len, glo, ginv, gncell, gstride, cell_start, cell_items,
+def build_pair_list(x, radius, alive, skin, periodic, box_len, glo, ginv, gncell, gstride, cell_start,
                     nl_j, nl_code, nl_count):
-    """Half Verlet list from a cell list (``cell_start`` CSR into ``cell_items``, from :func:`cell_sort`).
+    """Half Verlet list from a cell list; the particles must be in cell order (``cell_start`` (ncells + 1,) is
+    the CSR start of each cell's particles in the arrays themselves, as :func:`cell_sort` returns it after the
+    arrays were permuted by its ``order``).
 
-    Entry (i, j, c) is kept when |x_j + shift_c - x_i| < r_i + r_j + skin and pid[j] > pid[i]. Mutates
-    ``nl_j``, ``nl_code`` (N, cap), ``nl_count`` (N,). Returns the largest row length wanted (> cap means
-    overflow: call again with a larger cap)."""
+    Entry (i, j, c) is kept when j > i and |x_j + shift_c - x_i| < r_i + r_j + skin. Because the particles are
+    in cell order, j > i holds for every particle of a stencil cell of higher id and for none of a lower one:
+    cells of lower id are skipped and the own cell starts at i + 1 (a half stencil without an id test per
+    candidate). Mutates ``nl_j``, ``nl_code`` (N, cap), ``nl_count`` (N,). Returns the largest row length
+    wanted (> cap means overflow: call again with a larger cap)."""
     n = x.shape[0]
     cap = nl_j.shape[1]
     want = np.zeros(n, np.int64)
@@ -110,8 +114,8 @@ def build_pair_list(x, radius, pid, alive, skin, periodic, box_len, glo, ginv, g
         c0 = min(max(int((x[i, 0] - glo[0]) * ginv[0]), 0), gncell[0] - 1)
         c1 = min(max(int((x[i, 1] - glo[1]) * ginv[1]), 0), gncell[1] - 1)
         c2 = min(max(int((x[i, 2] - glo[2]) * ginv[2]), 0), gncell[2] - 1)
+        own = c0 * gstride[0] + c1 * gstride[1] + c2 * gstride[2]
         ri = radius[i]
-        pi = pid[i]
         xi0 = x[i, 0]
         xi1 = x[i, 1]
         xi2 = x[i, 2]
@@ -156,20 +160,22 @@ def build_pair_list(x, radius, pid, alive, skin, periodic, box_len, glo, ginv, g
                         nz -= gncell[2]
                         sz = 1
                     cell = nx * gstride[0] + ny * gstride[1] + nz * gstride[2]
+                    if cell < own:
+                        continue  # its particles all have lower indices: the pair is in their rows
                     code = (sx + 1) * 9 + (sy + 1) * 3 + (sz + 1)
                     s0 = sx * box_len[0]
                     s1 = sy * box_len[1]
                     s2 = sz * box_len[2]
-                    for jj in range(cell_start[cell], cell_start[cell + 1]):
-                        # branch-free: about half the candidates fail the id test and a random half of the rest
-                        # the distance test; unpredictable branches cost more than computing both and always
-                        # writing the slot (overwritten unless kept; an overflowing row is rebuilt larger)
-                        j = cell_items[jj]
+                    first = cell_start[cell] if cell > own else i + 1
+                    for j in range(first, cell_start[cell + 1]):
+                        # branch-free: a random half of the candidates fail the distance test; unpredictable
+                        # branches cost more than always writing the slot (overwritten unless kept; an
+                        # overflowing row is rebuilt larger)
                         d0 = x[j, 0] + s0 - xi0
                         d1 = x[j, 1] + s1 - xi1
                         d2 = x[j, 2] + s2 - xi2
                         cut = ri + radius[j] + skin
-                        keep = (d0 * d0 + d1 * d1 + d2 * d2 < cut * cut) & (pid[j] > pi)
+                        keep = (d0 * d0 + d1 * d1 + d2 * d2 < cut * cut) & alive[j]
                         slot = min(cnt, cap - 1)
                         nl_j[i, slot] = j
                         nl_code[i, slot] = code
@@ -184,39 +190,47 @@ def build_pair_list(x, radius, pid, alive, skin, periodic, box_len, glo, ginv, g
 
 
 @njit(**NJIT_PARALLEL)
-def transfer_history(order, pid, wrap_new, nl_j, nl_code, nl_count, old_nl_j, old_pid, old_code, old_count,
-                     old_hist, new_hist):
+def transfer_history(order, wrap_new, nl_j, nl_code, nl_count, old_nl_j, old_code, old_count, old_hist, new_hist):
     """Carry per-contact history from the old list to the new one.
 
-    ``order[i]`` is the old index of new particle i; ``old_pid[old_nl_j[o, k]]`` the id of old entry k's partner;
-    ``wrap_new`` (N, 3) the periods subtracted from each particle at this rebuild (new order). An old entry with
-    image shift S matches the new entry with S + (wrap_j - wrap_i). Mutates ``new_hist`` (N, cap, H)."""
+    ``order[i]`` is the old index of new particle i (old entries have old indices); ``wrap_new`` (N, 3) the
+    periods subtracted from each particle at this rebuild (new order). An old entry with image shift S matches
+    the new entry with S + (wrap_j - wrap_i). A pair whose two particles swapped order is found in the
+    partner's old row with the mirrored image, and its stored vector changes sign (the spring of j relative to
+    i is minus that of i relative to j; likewise the rolling torque). Mutates ``new_hist`` (N, cap, H)."""
     n = nl_j.shape[0]
     hdim = new_hist.shape[2]
     for i in prange(n):
-        o = order[i]
+        oi = order[i]
         for k in range(nl_count[i]):
             for h in range(hdim):
                 new_hist[i, k, h] = 0.0
-        if old_count[o] == 0:
-            continue
-        for k in range(nl_count[i]):
             j = nl_j[i, k]
+            oj = order[j]
             c = nl_code[i, k]
-            target = pid[j]
             sx = c // 9 - 1 - (wrap_new[j, 0] - wrap_new[i, 0])
             sy = (c // 3) % 3 - 1 - (wrap_new[j, 1] - wrap_new[i, 1])
             sz = c % 3 - 1 - (wrap_new[j, 2] - wrap_new[i, 2])
             if sx < -1 or sx > 1 or sy < -1 or sy > 1 or sz < -1 or sz > 1:
                 continue
             want_code = (sx + 1) * 9 + (sy + 1) * 3 + (sz + 1)
-            # the same slot first: the stencil visits cells in the same order, so most entries keep their slot
-            if k < old_count[o] and old_pid[old_nl_j[o, k]] == target and old_code[o, k] == want_code:
+            row = oi
+            partner = oj
+            sign = 1.0
+            if oj < oi:
+                row = oj
+                partner = oi
+                want_code = 26 - want_code  # the image seen from the other particle
+                sign = -1.0
+            cnt = old_count[row]
+            # the same slot first: most particles keep their order and the stencil visits cells in the same
+            # order, so most entries keep their slot
+            if k < cnt and old_nl_j[row, k] == partner and old_code[row, k] == want_code:
                 for h in range(hdim):
-                    new_hist[i, k, h] = old_hist[o, k, h]
+                    new_hist[i, k, h] = sign * old_hist[row, k, h]
                 continue
-            for m in range(old_count[o]):
-                if old_pid[old_nl_j[o, m]] == target and old_code[o, m] == want_code:
+            for m in range(cnt):
+                if old_nl_j[row, m] == partner and old_code[row, m] == want_code:
                     for h in range(hdim):
-                        new_hist[i, k, h] = old_hist[o, m, h]
+                        new_hist[i, k, h] = sign * old_hist[row, m, h]
                     break

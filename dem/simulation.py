@@ -89,7 +89,6 @@ class Simulation:
     (None = all), ``exit_plane_z_m`` (a particle's first downward crossing is its exit time),
     ``remove_below_z_m`` (particles below are removed immediately; default box.lo z), ``max_overlap_fraction``
     and ``max_speed_m_s`` (blow-up bounds), ``check_timestep`` (validate dt against the stability bound),
-    ``sort_every`` (reorder particles by cell every this many list rebuilds, for memory locality),
     ``cdt_limiter`` (cap the CDT rolling torque so it never reverses a relative rotation within a step;
     False = LIGGGHTS 3.8's plain CDT, which chatters around zero relative rotation), ``pair_kernel``
     "blocked" (vectorised block laws, default) | "scalar" (one contact at a time; the same physics, for
@@ -103,7 +102,7 @@ class Simulation:
     def __init__(self, state: ParticleState, materials: MaterialTable, box: Box, meshes=(), dt_s=None,
                  gravity_m_s2=(0.0, 0.0, -9.81), model="hertz", rolling="off", skin_m=None, v_char_m_s=1.0,
                  threads=None, exit_plane_z_m=None, remove_below_z_m=None, max_overlap_fraction=0.5,
-                 max_speed_m_s=None, check_timestep=True, sort_every=10, cdt_limiter=True,
+                 max_speed_m_s=None, check_timestep=True, cdt_limiter=True,
                  pair_kernel="blocked", energy_guard=True, energy_guard_every=100):
         self.state = state
         require(isinstance(energy_guard, (bool, EnergyGuard)), "energy_guard", energy_guard,
@@ -170,8 +169,6 @@ class Simulation:
         self.threads = numba.config.NUMBA_NUM_THREADS if threads in (None, 0) else int(threads)
         require(1 <= self.threads <= numba.config.NUMBA_NUM_THREADS, "threads", threads,
                 f"1..{numba.config.NUMBA_NUM_THREADS}")
-        require(int(sort_every) >= 1, "sort_every", sort_every, ">= 1 rebuilds")
-        self.sort_every = int(sort_every)
         self._cdt_cap = 1.0 if cdt_limiter else 1e200  # finite 'no cap' (the block law needs min() finite)
         self.shift = shift_table(box.length, np.array(box.periodic))
         self._periodic = np.array(box.periodic, dtype=np.bool_)
@@ -196,7 +193,6 @@ class Simulation:
         self._tri_grid = None
         self._logged = np.zeros(n, bool)
         self._have_list = False
-        self._rebuilds_since_sort = 0
         self._spare_hist = None
         self._spare_list = None
         self.x_ref = None
@@ -417,8 +413,8 @@ class Simulation:
             self._logged[idx] = True
 
     def _rebuild(self):
-        """Compact out dead particles and sort by cell (every ``sort_every`` rebuilds, or when particles died),
-        wrap periodic axes, rebuild the Verlet and wall lists and carry the contact histories over."""
+        """Compact out dead particles and sort by cell, wrap periodic axes, rebuild the Verlet and wall lists
+        and carry the contact histories over."""
         s = self.state
         box = self.box
         # particles beyond the open faces leave
@@ -450,26 +446,15 @@ class Simulation:
         order, cell_start = cell_sort(s.position_m, alive, glo, ginv, ncell, gstride)
         have_old = self._have_list
         if have_old:
-            old_pid = s.particle_id
             old_nl_j, old_code, old_count = self.nl_j, self.nl_code, self.nl_count
             old_ht, old_hr = self.hist_t, self.hist_r
-        # dead particles are skipped by every kernel, so compaction can wait for the next sort (or until a
-        # tenth of the arrays is dead): a drain loses particles every few steps
-        permute = ((not have_old) or self._rebuilds_since_sort + 1 >= self.sort_every
-                   or n_alive < 0.9 * s.n or n_alive == 0)
-        if permute:
-            # reorder (and compact) everything per particle in cell order, for memory locality
-            s.permute(order)
-            wrap = wrap[order]
-            self.wh_n, self.wh_t, self.wh_r, self.wh_touch = (np.ascontiguousarray(a[order]) for a in
-                                                               (self.wh_n, self.wh_t, self.wh_r, self.wh_touch))
-            self._logged = np.zeros(s.n, bool)
-            cell_items = np.arange(s.n, dtype=np.int64)
-            self._rebuilds_since_sort = 0
-        else:
-            cell_items = order
-            order = np.arange(s.n, dtype=np.int64)
-            self._rebuilds_since_sort += 1
+        # reorder (and compact) everything per particle in cell order at every rebuild: the half list's rule
+        # j > i is then a half stencil (dem.neighbors), and memory order follows space (0.1 ms for 10^4)
+        s.permute(order)
+        wrap = wrap[order]
+        self.wh_n, self.wh_t, self.wh_r, self.wh_touch = (np.ascontiguousarray(a[order]) for a in
+                                                           (self.wh_n, self.wh_t, self.wh_r, self.wh_touch))
+        self._logged = np.zeros(s.n, bool)
         n = s.n
         while True:
             # reuse the list arrays of two rebuilds ago (the previous ones are still needed for the history
@@ -482,9 +467,8 @@ class Simulation:
                 nl_code = np.empty((n, self._nl_cap), np.int8)
                 nl_count = np.empty(n, np.int64)
             self._spare_list = None
-            want = build_pair_list(s.position_m, s.radius_m, s.particle_id, s.alive, self.skin, self._periodic,
-                                   box.length, glo, ginv, ncell, gstride, cell_start, cell_items, nl_j, nl_code,
-                                   nl_count)
+            want = build_pair_list(s.position_m, s.radius_m, s.alive, self.skin, self._periodic, box.length, glo,
+                                   ginv, ncell, gstride, cell_start, nl_j, nl_code, nl_count)
             if want <= self._nl_cap:
                 break
             self._nl_cap = int(want + 4)
@@ -500,11 +484,11 @@ class Simulation:
         self.hist_t, self.hist_r = spare if spare is not None else (np.zeros(shape), np.zeros(shape))
         if have_old and n:
             if self.history:
-                transfer_history(order, s.particle_id, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j,
-                                 old_pid, old_code, old_count, old_ht, self.hist_t)
+                transfer_history(order, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j, old_code,
+                                 old_count, old_ht, self.hist_t)
             if self._roll_i == C.ROLL_EPSD:
-                transfer_history(order, s.particle_id, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j,
-                                 old_pid, old_code, old_count, old_hr, self.hist_r)
+                transfer_history(order, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j, old_code,
+                                 old_count, old_hr, self.hist_r)
         self._build_wall_list()
         # one particle material: the pair kernel writes the pair constants once instead of per contact
         m = s.material[s.alive]

@@ -317,7 +317,7 @@ def test_particle_behind_one_sided_wall_is_reported(depth):
         sim.run(100)
 
 
-def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=True):
+def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=True, skin_m=None, drift_m_s=0.0):
     """A jammed, spinning, periodic (x, y) cluster of polydisperse beads of two materials: every contact branch
     (sticking, sliding, rolling capped and not) is exercised."""
     rng = np.random.default_rng(seed)
@@ -326,7 +326,9 @@ def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=
     pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.uniform(-2e-4, 2e-4, (n_side ** 3, 3))
     n = len(pos)
     radii = R_BEAD * rng.uniform(0.97, 1.03, n)
-    vel = rng.normal(0, 0.2, (n, 3))
+    if drift_m_s:  # a drifting cluster starts with a layer just inside the periodic x and y boundaries
+        pos[:, :2] = (pos[:, :2] + 0.003) % L
+    vel = rng.normal(0, 0.2, (n, 3)) + np.array([drift_m_s, 0.6 * drift_m_s, 0.0])
     omg = rng.normal(0, 30.0, (n, 3))
     mats = MaterialTable(names=["glass", "steel"], youngs_modulus_pa=[1e6, 3e6], poisson_ratio=[0.25, 0.3],
                          density_kg_m3=[2500.0, 7800.0], restitution=[[0.9, 0.6], [0.6, 0.5]],
@@ -337,7 +339,7 @@ def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=
         st.material[::3] = 1
     box = Box([0, 0, -0.02], [L, L, L + 0.02], (True, True, False))
     return Simulation(st, mats, box, dt_s=2e-6, gravity_m_s2=(0, 0, -9.81), model=model, rolling=rolling,
-                      max_overlap_fraction=1.0, check_timestep=False, threads=1, pair_kernel=kernel)
+                      max_overlap_fraction=1.0, check_timestep=False, threads=1, pair_kernel=kernel, skin_m=skin_m)
 
 
 @pytest.mark.parametrize("model, rolling, mu", [("hertz", "cdt", 0.3), ("hertz", "epsd", 0.3), ("hertz", "off", 0.0),
@@ -370,6 +372,36 @@ def test_blocked_pair_kernel_equals_scalar_kernel(model, rolling, mu, two_materi
     assert a.elastic_energy_j() == pytest.approx(b.elastic_energy_j(), rel=1e-9)
     assert a._pair_diag[:, 0].max() == pytest.approx(b._pair_diag[:, 0].max(), rel=1e-9)
     assert contacts > 6 * 100  # a jammed cluster: many contacts per step
+
+
+@pytest.mark.parametrize("rolling", ["cdt", "epsd"])
+def test_contact_history_survives_list_rebuilds(rolling):
+    """The tangential springs and EPSD rolling torques are carried through list rebuilds exactly: the list keeps
+    a pair in the row of its lower array index and the particles are re-sorted by cell at every rebuild, so
+    pairs change rows (the stored vector flips sign), slots and periodic images (the cluster drifts across the
+    periodic x and y boundaries). A tiny skin (a rebuild almost every step) and a large one (a few rebuilds)
+    give the same trajectories to 1e-9 (round-off of the summation order); a lost, misplaced or unflipped
+    spring would differ at O(1)."""
+    a = _dense_cluster("hertz", rolling, 0.3, "blocked", skin_m=2e-6, drift_m_s=1.5)
+    b = _dense_cluster("hertz", rolling, 0.3, "blocked", skin_m=1.5e-3, drift_m_s=1.5)
+    x0 = {int(p): x for p, x in zip(b.state.particle_id, b.state.position_m)}
+    a.run(400)
+    b.run(400)
+    assert a.n_rebuilds > 300 and b.n_rebuilds < 20
+    sa, sb = a.state, b.state
+    oa, ob = np.argsort(sa.particle_id), np.argsort(sb.particle_id)
+    dx = sa.position_m[oa] - sb.position_m[ob]
+    dx[:, :2] -= np.round(dx[:, :2] / a.box.length[:2]) * a.box.length[:2]  # wrapped at different rebuilds
+    assert np.abs(dx).max() < 1e-9 * R_BEAD
+    w_scale = np.abs(sb.angular_velocity_rad_s).max()
+    assert np.allclose(sa.angular_velocity_rad_s[oa], sb.angular_velocity_rad_s[ob], rtol=1e-8, atol=1e-9 * w_scale)
+    v_scale = np.abs(sb.velocity_m_s).max()
+    assert np.allclose(sa.velocity_m_s[oa], sb.velocity_m_s[ob], rtol=1e-8, atol=1e-9 * v_scale)
+    assert a.elastic_energy_j() == pytest.approx(b.elastic_energy_j(), rel=1e-8)
+    assert np.abs(b.hist_t).max() > 0
+    # the drift carried a layer of particles across the periodic x and y boundaries (wrapped at a rebuild)
+    jumped = np.array([x0[int(p)] - x for p, x in zip(sa.particle_id, sa.position_m)])[:, :2] > 0.5 * a.box.length[:2]
+    assert jumped[:, 0].sum() >= 5 and jumped[:, 1].sum() >= 5
 
 
 def test_block_laws_handle_degenerate_contacts():

@@ -20,7 +20,10 @@ def _list_as_set(sim):
     for i in range(s.n):
         for k in range(sim.nl_count[i]):
             j, c = sim.nl_j[i, k], sim.nl_code[i, k]
-            out.add((int(s.particle_id[i]), int(s.particle_id[j]), (c // 9 - 1, (c // 3) % 3 - 1, c % 3 - 1)))
+            a, b, img = int(s.particle_id[i]), int(s.particle_id[j]), (c // 9 - 1, (c // 3) % 3 - 1, c % 3 - 1)
+            if a > b:  # the list stores a pair in the row of its lower array index; compare by id
+                a, b, img = b, a, tuple(-v for v in img)
+            out.add((a, b, img))
     return out
 
 
@@ -44,6 +47,7 @@ def test_verlet_list_equals_brute_force(periodic, L, seed):
     s = sim.state
     ref = brute_force_pairs(s.position_m, s.radius_m, s.particle_id, sim.skin, np.zeros(3), L, periodic)
     assert _list_as_set(sim) == ref
+    assert int(sim.nl_count.sum()) == len(ref)  # and no pair twice (in both rows)
     assert len(ref) > 50
 
 
