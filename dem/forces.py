@@ -22,6 +22,7 @@ from dem import contact as K
 from dem.contact import (BLOCK, MODEL_HERTZ, NROWS, ROLL_CDT, ROLL_EPSD, cdt_block, cdt_torque, epsd_block,
                          epsd_torque, finish_block, geometry_block, hertz_block, hertz_coefficients, hooke_block,
                          hooke_coefficients, tangential_history, tangential_history_block)
+from dem.neighbors import CODE_MASK, ENTRY_SHIFT
 from dem.walls import behind_face, closest_point_on_triangle, feature_is_covered, feature_is_owned
 
 
@@ -60,7 +61,7 @@ def contact_law(n0, n1, n2, delta, vr0, vr1, vr2, wr0, wr1, wr2, R_eff, m_eff, R
 
 
 @njit(**NJIT_PARALLEL)
-def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift,
+def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift,
                 hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history,
                 v_char, dt, fbuf, tbuf, diag, cdt_cap):
     """Pair contact forces over the half Verlet list (ELL layout: row i holds ``nl_count[i]`` partners), one
@@ -94,8 +95,9 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j,
             ti1 = 0.0
             ti2 = 0.0
             for k in range(nl_count[i]):
-                j = nl_j[i, k]
-                c = nl_code[i, k]
+                e = nl[i, k]
+                j = e >> ENTRY_SHIFT
+                c = e & CODE_MASK
                 d0 = x[j, 0] + shift[c, 0] - xi0
                 d1 = x[j, 1] + shift[c, 1] - xi1
                 d2 = x[j, 2] + shift[c, 2] - xi2
@@ -297,7 +299,7 @@ def _gather_stored(hist, i, k, touching, cb, at):
 
 
 @njit(**NJIT)
-def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift, hist_t, hist_r,
+def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift, hist_t, hist_r,
                 E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
                 diag, cdt_cap, uniform, cb, ci):
     """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Scans the list branch-free (every
@@ -330,8 +332,9 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_
         wi1 = w[i, 1]
         wi2 = w[i, 2]
         for k in range(nl_count[i]):
-            j = nl_j[i, k]
-            cc = nl_code[i, k]
+            e = nl[i, k]
+            j = e >> ENTRY_SHIFT
+            cc = e & CODE_MASK
             d0 = x[j, 0] + shift[cc, 0] - xi0
             d1 = x[j, 1] + shift[cc, 1] - xi1
             d2 = x[j, 2] + shift[cc, 2] - xi2
@@ -387,7 +390,7 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_
 
 
 @njit(**NJIT_PARALLEL)
-def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code, nl_count, shift,
+def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift,
                 hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history,
                 v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, cbuf, cibuf):
     """Pair contact forces over the half Verlet list, vectorised in blocks of BLOCK contacts per thread.
@@ -398,7 +401,7 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_cod
     are then written once, not per contact), else -1."""
     nthreads = bounds.shape[0] - 1
     for t in prange(nthreads):
-        _pair_chunk(t, bounds[t], bounds[t + 1], x, v, w, radius, mass, inertia, mat, alive, nl_j, nl_code,
+        _pair_chunk(t, bounds[t], bounds[t + 1], x, v, w, radius, mass, inertia, mat, alive, nl,
                     nl_count, shift, hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model,
                     rolling, history, v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, cbuf[t], cibuf[t])
 

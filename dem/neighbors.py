@@ -1,7 +1,8 @@
 """Cell list + Verlet list with a skin, periodic on any axis (even a box only ~2 diameters thick).
 
 The list is a half list in ELL layout: row i holds partners j > i (array indices; the particles are sorted
-into cell order at every rebuild, so this is a half stencil) and an image code c in 0..26 per entry:
+into cell order at every rebuild, so this is a half stencil), each entry packing j and an image code c in
+0..26 into one int32 ``(j << ENTRY_SHIFT) | c``:
 the partner's position is ``x[j] + shift[c]`` with ``shift[c] = (sx Lx, sy Ly, sz Lz)``, c = 9(sx+1) +
 3(sy+1) + (sz+1). Positions are wrapped into the box only when the list is rebuilt, so the stored codes stay
 valid between rebuilds and non-periodic axes never pay for wrapping. With fewer than three cells along a
@@ -16,6 +17,9 @@ from numba import njit, prange
 from dem.config import NJIT, NJIT_PARALLEL
 
 CODE_NONE = 13
+ENTRY_SHIFT = 5  # a list entry is (j << ENTRY_SHIFT) | image code (codes 0..26 < 32)
+CODE_MASK = 31
+MAX_PARTICLES = 1 << (31 - ENTRY_SHIFT)  # j must fit the int32 entry
 
 
 def shift_table(box_len, periodic):
@@ -42,22 +46,68 @@ def cell_strides(ncell):
 
 
 @njit(**NJIT)
-def wrap_positions(x, box_lo, box_len, periodic, wrap_count):
-    """Wrap positions into [lo, lo + L) on periodic axes. Mutates ``x`` and writes ``wrap_count`` (N, 3) int64:
-    the number of periods subtracted (x_new = x_old - count L)."""
+def rebuild_prologue(x, alive, box_lo, box_hi, box_len, periodic, wrap_count, lo_hi):
+    """First pass of a list rebuild over the particles: kill alive particles beyond an open face (outside
+    [lo, hi] on a non-periodic axis), wrap periodic axes into [lo, lo + L) and find the bounding box of the
+    alive particles. Mutates ``alive``, ``x``, ``wrap_count`` (N, 3) int64 (the periods subtracted: x_new =
+    x_old - count L) and ``lo_hi`` (2, 3) = [min, max] of the alive positions [m] (the box where none is
+    alive). Returns (number alive, number killed)."""
     n = x.shape[0]
+    killed = 0
+    n_alive = 0
+    for a in range(3):
+        lo_hi[0, a] = np.inf
+        lo_hi[1, a] = -np.inf
     for i in range(n):
         for a in range(3):
             wrap_count[i, a] = 0
+        if not alive[i]:
+            continue
+        out = False
+        for a in range(3):
+            if not periodic[a] and (x[i, a] < box_lo[a] or x[i, a] > box_hi[a]):
+                out = True
+        if out:
+            alive[i] = False
+            killed += 1
+            continue
+        n_alive += 1
+        for a in range(3):
             if periodic[a]:
                 k = math.floor((x[i, a] - box_lo[a]) / box_len[a])
                 if k != 0:
                     x[i, a] -= k * box_len[a]
                     wrap_count[i, a] = k
-                    # round-off can leave x == lo + L
-                    if x[i, a] >= box_lo[a] + box_len[a]:
+                    if x[i, a] >= box_lo[a] + box_len[a]:  # round-off can leave x == lo + L
                         x[i, a] -= box_len[a]
                         wrap_count[i, a] += 1
+            lo_hi[0, a] = min(lo_hi[0, a], x[i, a])
+            lo_hi[1, a] = max(lo_hi[1, a], x[i, a])
+    if n_alive == 0:
+        for a in range(3):
+            lo_hi[0, a] = box_lo[a]
+            lo_hi[1, a] = box_hi[a]
+    return n_alive, killed
+
+
+@njit(**NJIT_PARALLEL)
+def take_rows(src, order, dst):
+    """dst[i] = src[order[i]] for 2-D arrays (rows of a per-particle array; reshape others). Mutates ``dst``."""
+    m = src.shape[1]
+    for i in prange(order.shape[0]):
+        o = order[i]
+        for c in range(m):
+            dst[i, c] = src[o, c]
+
+
+def permuted(a, order):
+    """A new C-contiguous array ``a[order]`` (along axis 0), gathered by a compiled parallel loop (NumPy's
+    fancy indexing of the ~15 per-particle arrays cost ~1.5 ms per rebuild for 10^4 particles)."""
+    a = np.ascontiguousarray(a)
+    out = np.empty((order.shape[0],) + a.shape[1:], a.dtype)
+    if out.size:
+        take_rows(a.reshape(a.shape[0], -1), order, out.reshape(order.shape[0], -1))
+    return out
 
 
 @njit(**NJIT)
@@ -92,94 +142,133 @@ def cell_sort(x, alive, glo, ginv, gncell, gstride):
     return order, counts
 
 
-@njit(**NJIT_PARALLEL)
-def build_pair_list(x, radius, alive, skin, periodic, box_len, glo, ginv, gncell, gstride, cell_start,
-                    nl_j, nl_code, nl_count):
-    """Half Verlet list from a cell list; the particles must be in cell order (``cell_start`` (ncells + 1,) is
-    the CSR start of each cell's particles in the arrays themselves, as :func:`cell_sort` returns it after the
-    arrays were permuted by its ``order``).
+@njit(**NJIT)
+def _neighbour_cell(c, ncell, periodic):
+    """Cell coordinate c (may be -1 or ncell) on one axis: (wrapped coordinate, image -1/0/+1), or (-1, 0) when
+    it is outside a non-periodic grid."""
+    if c < 0:
+        if not periodic:
+            return -1, 0
+        return c + ncell, -1
+    if c >= ncell:
+        if not periodic:
+            return -1, 0
+        return c - ncell, 1
+    return c, 0
 
-    Entry (i, j, c) is kept when j > i and |x_j + shift_c - x_i| < r_i + r_j + skin. Because the particles are
-    in cell order, j > i holds for every particle of a stencil cell of higher id and for none of a lower one:
-    cells of lower id are skipped and the own cell starts at i + 1 (a half stencil without an id test per
-    candidate). Mutates ``nl_j``, ``nl_code`` (N, cap), ``nl_count`` (N,). Returns the largest row length
-    wanted (> cap means overflow: call again with a larger cap)."""
-    n = x.shape[0]
-    cap = nl_j.shape[1]
-    want = np.zeros(n, np.int64)
-    for i in prange(n):
-        if not alive[i]:
-            nl_count[i] = 0
+
+@njit(**NJIT)
+def _scan_range(i, first, last, x, radius, xs, xm, xf, ri, skin, aS, aM, aF, sh_s, sh_m, sh_f, code, cnt, cap, nl):
+    """Append to row i the particles j in [first, last) within r_i + r_j + skin of particle i (image shift
+    (sh_s, sh_m, sh_f) along axes aS, aM, aF, image code ``code``); returns the new count. Mutates ``nl``."""
+    for j in range(first, last):
+        # branch-free: a random half of the candidates fail the distance test; unpredictable branches cost
+        # more than always writing the slot (overwritten unless kept; an overflowing row is rebuilt larger)
+        d0 = x[j, aS] + sh_s - xs
+        d1 = x[j, aM] + sh_m - xm
+        d2 = x[j, aF] + sh_f - xf
+        cut = ri + radius[j] + skin
+        keep = d0 * d0 + d1 * d1 + d2 * d2 < cut * cut
+        nl[i, min(cnt, cap - 1)] = (j << ENTRY_SHIFT) | code
+        cnt += keep
+    return cnt
+
+
+@njit(**NJIT)
+def _fast_runs(cf, nf, pf):
+    """The fast-axis cells cf - 1, cf, cf + 1 as up to three runs of consecutive cells with one image each:
+    (number of runs, lo0, hi0, im0, lo1, hi1, im1, lo2, hi2, im2), cells lo..hi inclusive."""
+    nr = 0
+    lo0 = hi0 = im0 = lo1 = hi1 = im1 = lo2 = hi2 = im2 = 0
+    for of in range(-1, 2):
+        kf, imf = _neighbour_cell(cf + of, nf, pf)
+        if kf < 0:
             continue
-        c0 = min(max(int((x[i, 0] - glo[0]) * ginv[0]), 0), gncell[0] - 1)
-        c1 = min(max(int((x[i, 1] - glo[1]) * ginv[1]), 0), gncell[1] - 1)
-        c2 = min(max(int((x[i, 2] - glo[2]) * ginv[2]), 0), gncell[2] - 1)
-        own = c0 * gstride[0] + c1 * gstride[1] + c2 * gstride[2]
+        if nr == 1 and imf == im0 and kf == hi0 + 1:
+            hi0 = kf
+        elif nr == 2 and imf == im1 and kf == hi1 + 1:
+            hi1 = kf
+        elif nr == 0:
+            lo0, hi0, im0, nr = kf, kf, imf, 1
+        elif nr == 1:
+            lo1, hi1, im1, nr = kf, kf, imf, 2
+        else:
+            lo2, hi2, im2, nr = kf, kf, imf, 3
+    return nr, lo0, hi0, im0, lo1, hi1, im1, lo2, hi2, im2
+
+
+@njit(**NJIT_PARALLEL)
+def build_pair_list(x, radius, skin, periodic, box_len, glo, ginv, gncell, gstride, cell_start, nl, nl_count):
+    """Half Verlet list from a cell list. The particles must be compacted (all alive) and in cell order:
+    ``cell_start`` (ncells + 1,) is the CSR start of each cell's particles in the arrays themselves, as
+    :func:`cell_sort` returns it after the arrays were permuted by its ``order``; ``gstride`` from
+    :func:`cell_strides`.
+
+    Entry (i, j, c) is kept when j > i and |x_j + shift_c - x_i| < r_i + r_j + skin, stored packed as
+    ``(j << ENTRY_SHIFT) | c`` (one int32 load per entry in the pair loop). Because the particles are in cell
+    order, j > i holds for every particle of a stencil cell of higher id and for none of a lower one, so
+    scanning j from i + 1 is a half stencil. The three cells of a stencil row along the fastest axis (stride 1)
+    are consecutive in memory and scanned as one range (split where the row wraps a periodic boundary): 9
+    ranges instead of 27 cells. Mutates ``nl`` (N, cap) int32 and ``nl_count`` (N,). Returns the largest row
+    length wanted (> cap means overflow: call again with a larger cap)."""
+    n = x.shape[0]
+    cap = nl.shape[1]
+    want = np.zeros(n, np.int64)
+    # axes by stride: slow, middle, fast (stride 1; an axis of one cell adds nothing to a cell id)
+    aS = 0
+    aF = 0
+    for a in range(3):
+        if gstride[a] > gstride[aS]:
+            aS = a
+        if gstride[a] < gstride[aF]:
+            aF = a
+    aM = 3 - aS - aF
+    if aS == aF:  # all strides equal: at most one axis has more than one cell
+        aS, aM, aF = 0, 1, 2
+    mult_s = 9 if aS == 0 else (3 if aS == 1 else 1)
+    mult_m = 9 if aM == 0 else (3 if aM == 1 else 1)
+    mult_f = 9 if aF == 0 else (3 if aF == 1 else 1)
+    ns = gncell[aS]
+    nm = gncell[aM]
+    nf = gncell[aF]
+    ps = periodic[aS]
+    pm = periodic[aM]
+    pf = periodic[aF]
+    Lf = box_len[aF]
+    for i in prange(n):
+        cs = min(max(int((x[i, aS] - glo[aS]) * ginv[aS]), 0), ns - 1)
+        cm = min(max(int((x[i, aM] - glo[aM]) * ginv[aM]), 0), nm - 1)
+        cf = min(max(int((x[i, aF] - glo[aF]) * ginv[aF]), 0), nf - 1)
+        nr, lo0, hi0, im0, lo1, hi1, im1, lo2, hi2, im2 = _fast_runs(cf, nf, pf)
         ri = radius[i]
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        xi2 = x[i, 2]
+        xs = x[i, aS]
+        xm = x[i, aM]
+        xf = x[i, aF]
         cnt = 0
-        for ox in range(-1, 2):
-            nx = c0 + ox
-            sx = 0
-            if nx < 0:
-                if not periodic[0]:
+        for os_ in range(-1, 2):
+            ks, ims = _neighbour_cell(cs + os_, ns, ps)
+            if ks < 0:
+                continue
+            for om in range(-1, 2):
+                km, imm = _neighbour_cell(cm + om, nm, pm)
+                if km < 0:
                     continue
-                nx += gncell[0]
-                sx = -1
-            elif nx >= gncell[0]:
-                if not periodic[0]:
-                    continue
-                nx -= gncell[0]
-                sx = 1
-            for oy in range(-1, 2):
-                ny = c1 + oy
-                sy = 0
-                if ny < 0:
-                    if not periodic[1]:
-                        continue
-                    ny += gncell[1]
-                    sy = -1
-                elif ny >= gncell[1]:
-                    if not periodic[1]:
-                        continue
-                    ny -= gncell[1]
-                    sy = 1
-                for oz in range(-1, 2):
-                    nz = c2 + oz
-                    sz = 0
-                    if nz < 0:
-                        if not periodic[2]:
-                            continue
-                        nz += gncell[2]
-                        sz = -1
-                    elif nz >= gncell[2]:
-                        if not periodic[2]:
-                            continue
-                        nz -= gncell[2]
-                        sz = 1
-                    cell = nx * gstride[0] + ny * gstride[1] + nz * gstride[2]
-                    if cell < own:
-                        continue  # its particles all have lower indices: the pair is in their rows
-                    code = (sx + 1) * 9 + (sy + 1) * 3 + (sz + 1)
-                    s0 = sx * box_len[0]
-                    s1 = sy * box_len[1]
-                    s2 = sz * box_len[2]
-                    first = cell_start[cell] if cell > own else i + 1
-                    for j in range(first, cell_start[cell + 1]):
-                        # branch-free: a random half of the candidates fail the distance test; unpredictable
-                        # branches cost more than always writing the slot (overwritten unless kept; an
-                        # overflowing row is rebuilt larger)
-                        d0 = x[j, 0] + s0 - xi0
-                        d1 = x[j, 1] + s1 - xi1
-                        d2 = x[j, 2] + s2 - xi2
-                        cut = ri + radius[j] + skin
-                        keep = (d0 * d0 + d1 * d1 + d2 * d2 < cut * cut) & alive[j]
-                        slot = min(cnt, cap - 1)
-                        nl_j[i, slot] = j
-                        nl_code[i, slot] = code
-                        cnt += keep
+                row = ks * gstride[aS] + km * gstride[aM]
+                if cell_start[row + nf] <= i + 1:
+                    continue  # the whole row lies below i (its pairs are in the partners' rows)
+                code = 13 + ims * mult_s + imm * mult_m
+                sh_s = ims * box_len[aS]
+                sh_m = imm * box_len[aM]
+                cnt = _scan_range(i, max(cell_start[row + lo0], i + 1), cell_start[row + hi0 + 1], x, radius, xs, xm,
+                                  xf, ri, skin, aS, aM, aF, sh_s, sh_m, im0 * Lf, code + im0 * mult_f, cnt, cap, nl)
+                if nr > 1:
+                    cnt = _scan_range(i, max(cell_start[row + lo1], i + 1), cell_start[row + hi1 + 1], x, radius, xs,
+                                      xm, xf, ri, skin, aS, aM, aF, sh_s, sh_m, im1 * Lf, code + im1 * mult_f, cnt,
+                                      cap, nl)
+                if nr > 2:
+                    cnt = _scan_range(i, max(cell_start[row + lo2], i + 1), cell_start[row + hi2 + 1], x, radius, xs,
+                                      xm, xf, ri, skin, aS, aM, aF, sh_s, sh_m, im2 * Lf, code + im2 * mult_f, cnt,
+                                      cap, nl)
         want[i] = cnt
         nl_count[i] = min(cnt, cap)
     best = 0
@@ -190,24 +279,26 @@ def build_pair_list(x, radius, alive, skin, periodic, box_len, glo, ginv, gncell
 
 
 @njit(**NJIT_PARALLEL)
-def transfer_history(order, wrap_new, nl_j, nl_code, nl_count, old_nl_j, old_code, old_count, old_hist, new_hist):
-    """Carry per-contact history from the old list to the new one.
+def transfer_history(order, wrap_new, nl, nl_count, old_nl, old_count, old_hist, new_hist):
+    """Carry per-contact history from the old list to the new one (entries packed as in
+    :func:`build_pair_list`).
 
     ``order[i]`` is the old index of new particle i (old entries have old indices); ``wrap_new`` (N, 3) the
     periods subtracted from each particle at this rebuild (new order). An old entry with image shift S matches
     the new entry with S + (wrap_j - wrap_i). A pair whose two particles swapped order is found in the
     partner's old row with the mirrored image, and its stored vector changes sign (the spring of j relative to
     i is minus that of i relative to j; likewise the rolling torque). Mutates ``new_hist`` (N, cap, H)."""
-    n = nl_j.shape[0]
+    n = nl.shape[0]
     hdim = new_hist.shape[2]
     for i in prange(n):
         oi = order[i]
         for k in range(nl_count[i]):
             for h in range(hdim):
                 new_hist[i, k, h] = 0.0
-            j = nl_j[i, k]
+            e = nl[i, k]
+            j = e >> ENTRY_SHIFT
+            c = e & CODE_MASK
             oj = order[j]
-            c = nl_code[i, k]
             sx = c // 9 - 1 - (wrap_new[j, 0] - wrap_new[i, 0])
             sy = (c // 3) % 3 - 1 - (wrap_new[j, 1] - wrap_new[i, 1])
             sz = c % 3 - 1 - (wrap_new[j, 2] - wrap_new[i, 2])
@@ -222,15 +313,16 @@ def transfer_history(order, wrap_new, nl_j, nl_code, nl_count, old_nl_j, old_cod
                 partner = oi
                 want_code = 26 - want_code  # the image seen from the other particle
                 sign = -1.0
+            target = (partner << ENTRY_SHIFT) | want_code
             cnt = old_count[row]
             # the same slot first: most particles keep their order and the stencil visits cells in the same
             # order, so most entries keep their slot
-            if k < cnt and old_nl_j[row, k] == partner and old_code[row, k] == want_code:
+            if k < cnt and old_nl[row, k] == target:
                 for h in range(hdim):
                     new_hist[i, k, h] = sign * old_hist[row, k, h]
                 continue
             for m in range(cnt):
-                if old_nl_j[row, m] == partner and old_code[row, m] == want_code:
+                if old_nl[row, m] == target:
                     for h in range(hdim):
                         new_hist[i, k, h] = sign * old_hist[row, m, h]
                     break

@@ -19,7 +19,8 @@ from dem.forces import diag_summary, pair_buffers, pair_forces, pair_forces_scal
 from dem.guards import EnergyGuard
 from dem.integrate import drift_summary, energy_terms, kick_drift
 from dem.materials import MaterialTable
-from dem.neighbors import build_pair_list, cell_sort, cell_strides, shift_table, transfer_history, wrap_positions
+from dem.neighbors import (MAX_PARTICLES, build_pair_list, cell_sort, cell_strides, permuted, rebuild_prologue,
+                           shift_table, transfer_history)
 from dem.state import ParticleState
 from dem.timestep import check_dt, estimate
 from dem.walls import Mesh, TriangleGrid, WallSet, build_wall_list
@@ -120,6 +121,7 @@ class Simulation:
             raise DEMInputError(f"particle material index {int(state.material.max())} is out of range: allowed 0..{materials.n - 1}")
         for m in meshes:
             require(0 <= m.material < materials.n, f"mesh '{m.name}' material", m.material, f"0..{materials.n - 1}")
+        require(state.n < MAX_PARTICLES, "number of particles", state.n, f"< {MAX_PARTICLES} (the packed list entries)")
         self.walls = WallSet(list(meshes))
         self.gravity = np.asarray(gravity_m_s2, dtype=np.float64).reshape(3)
         require(np.all(np.isfinite(self.gravity)), "gravity_m_s2", tuple(self.gravity), "finite")
@@ -316,7 +318,7 @@ class Simulation:
         # kick=False: forces only (F(0)); a vanishing, not zero, dt keeps the CDT cap's |w| I / dt finite
         kick_dt = self.dt if kick else 1e-300
         args = (self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.radius_m, s.mass_kg,
-                s.inertia_kg_m2, s.material, s.alive, self.nl_j, self.nl_code, self.nl_count, self.shift,
+                s.inertia_kg_m2, s.material, s.alive, self.nl, self.nl_count, self.shift,
                 self.hist_t, self.hist_r, *self._tabs, self._model_i, self._roll_i, self.history, self.v_char,
                 self.dt, self.fbuf, self.tbuf, self._pair_diag, self._cdt_cap)
         if self.pair_kernel == "blocked":
@@ -417,25 +419,17 @@ class Simulation:
         and carry the contact histories over."""
         s = self.state
         box = self.box
-        # particles beyond the open faces leave
-        out = np.zeros(s.n, bool)
-        for a in range(3):
-            if not box.periodic[a]:
-                out |= (s.position_m[:, a] < box.lo[a]) | (s.position_m[:, a] > box.hi[a])
-        if out.any():
-            s.alive[out] = False
-            self._harvest_dead()
+        # particles beyond the open faces leave; periodic axes wrap; the alive particles' bounding box
         wrap = np.empty((s.n, 3), np.int64)
-        wrap_positions(s.position_m, box.lo, box.length, self._periodic, wrap)
+        lo_hi = np.empty((2, 3))
+        n_alive, killed = rebuild_prologue(s.position_m, s.alive, box.lo, box.hi, box.length, self._periodic, wrap,
+                                           lo_hi)
+        if killed:
+            self._harvest_dead()
+        alive = s.alive
+        plo, phi = lo_hi
         # cell grid: periodic axes exactly the period; others span the alive particles
         cut = 2.0 * self.r_max + self.skin
-        alive = s.alive
-        n_alive = int(np.count_nonzero(alive))
-        if n_alive:
-            xa = s.position_m[alive] if n_alive < s.n else s.position_m
-            plo, phi = xa.min(axis=0), xa.max(axis=0)
-        else:
-            plo, phi = box.lo.copy(), box.hi.copy()
         glo = np.where(self._periodic, box.lo, plo - 1e-9)
         ext = np.where(self._periodic, box.length, np.maximum(phi - plo, 0.0) + 2e-9)
         ncell = np.maximum(np.floor(ext / cut).astype(np.int64), 1)
@@ -446,14 +440,18 @@ class Simulation:
         order, cell_start = cell_sort(s.position_m, alive, glo, ginv, ncell, gstride)
         have_old = self._have_list
         if have_old:
-            old_nl_j, old_code, old_count = self.nl_j, self.nl_code, self.nl_count
+            old_nl, old_count = self.nl, self.nl_count
             old_ht, old_hr = self.hist_t, self.hist_r
         # reorder (and compact) everything per particle in cell order at every rebuild: the half list's rule
         # j > i is then a half stencil (dem.neighbors), and memory order follows space (0.1 ms for 10^4)
         s.permute(order)
-        wrap = wrap[order]
-        self.wh_n, self.wh_t, self.wh_r, self.wh_touch = (np.ascontiguousarray(a[order]) for a in
-                                                           (self.wh_n, self.wh_t, self.wh_r, self.wh_touch))
+        wrap = permuted(wrap, order)
+        self.wh_n, self.wh_touch = permuted(self.wh_n, order), permuted(self.wh_touch, order)
+        # springs / rolling torques the model never keeps stay all zero (only zeros are written): no reorder
+        if self.history:
+            self.wh_t = permuted(self.wh_t, order)
+        if self._roll_i == C.ROLL_EPSD:
+            self.wh_r = permuted(self.wh_r, order)
         self._logged = np.zeros(s.n, bool)
         n = s.n
         while True:
@@ -461,20 +459,19 @@ class Simulation:
             # transfer): fresh 1-2 MB arrays every ~10 steps cost page faults
             sl = self._spare_list
             if sl is not None and sl[0].shape[0] >= n and sl[0].shape[1] == self._nl_cap:
-                nl_j, nl_code, nl_count = sl[0][:n], sl[1][:n], sl[2][:n]
+                nl, nl_count = sl[0][:n], sl[1][:n]
             else:
-                nl_j = np.empty((n, self._nl_cap), np.int32)  # int32: half the memory traffic of the scans
-                nl_code = np.empty((n, self._nl_cap), np.int8)
+                nl = np.empty((n, self._nl_cap), np.int32)  # (j << 5) | image: one int32 load per entry
                 nl_count = np.empty(n, np.int64)
             self._spare_list = None
-            want = build_pair_list(s.position_m, s.radius_m, s.alive, self.skin, self._periodic, box.length, glo,
-                                   ginv, ncell, gstride, cell_start, nl_j, nl_code, nl_count)
+            want = build_pair_list(s.position_m, s.radius_m, self.skin, self._periodic, box.length, glo,
+                                   ginv, ncell, gstride, cell_start, nl, nl_count)
             if want <= self._nl_cap:
                 break
             self._nl_cap = int(want + 4)
-        self.nl_j, self.nl_code, self.nl_count = nl_j, nl_code, nl_count
+        self.nl, self.nl_count = nl, nl_count
         if have_old:
-            self._spare_list = (old_nl_j, old_code, old_count)  # free for reuse once the histories moved
+            self._spare_list = (old_nl, old_count)  # free for reuse once the histories moved
         # history arrays keep their full shape even when unused (kernels pass entries by index, never read)
         # rows beyond n are never touched: keep buffers while they are large enough (n only shrinks)
         shape = (max(n, 1), self._nl_cap, 3)
@@ -484,11 +481,9 @@ class Simulation:
         self.hist_t, self.hist_r = spare if spare is not None else (np.zeros(shape), np.zeros(shape))
         if have_old and n:
             if self.history:
-                transfer_history(order, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j, old_code,
-                                 old_count, old_ht, self.hist_t)
+                transfer_history(order, wrap, self.nl, self.nl_count, old_nl, old_count, old_ht, self.hist_t)
             if self._roll_i == C.ROLL_EPSD:
-                transfer_history(order, wrap, self.nl_j, self.nl_code, self.nl_count, old_nl_j, old_code,
-                                 old_count, old_hr, self.hist_r)
+                transfer_history(order, wrap, self.nl, self.nl_count, old_nl, old_count, old_hr, self.hist_r)
         self._build_wall_list()
         # one particle material: the pair kernel writes the pair constants once instead of per contact
         m = s.material[s.alive]

@@ -78,8 +78,10 @@ class ParticleState:
 
     def permute(self, order: np.ndarray) -> None:
         """Reorder every per-particle array by ``order`` (new[i] = old[order[i]]); mutates all arrays."""
+        from dem.neighbors import permuted
+
         for name in self.PER_PARTICLE:
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+            setattr(self, name, permuted(getattr(self, name), order))
 
     def kinetic_energy_j(self) -> float:
         """Translational + rotational kinetic energy [J]."""

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dem import BlowUpError, Box, DEMInputError, MaterialTable, Mesh, ParticleState, Simulation
+from dem.neighbors import CODE_MASK, ENTRY_SHIFT
 from dem.timestep import check_dt, estimate, rayleigh_time_s
 
 from dem_fixtures import R_BEAD, RHO_GLASS, materials, random_gas, tessellated_plane
@@ -19,7 +20,7 @@ def _list_as_set(sim):
     out = set()
     for i in range(s.n):
         for k in range(sim.nl_count[i]):
-            j, c = sim.nl_j[i, k], sim.nl_code[i, k]
+            j, c = sim.nl[i, k] >> ENTRY_SHIFT, sim.nl[i, k] & CODE_MASK
             a, b, img = int(s.particle_id[i]), int(s.particle_id[j]), (c // 9 - 1, (c // 3) % 3 - 1, c % 3 - 1)
             if a > b:  # the list stores a pair in the row of its lower array index; compare by id
                 a, b, img = b, a, tuple(-v for v in img)
