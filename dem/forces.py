@@ -290,18 +290,26 @@ def _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab
 
 @njit(**NJIT)
 def _gather_stored(hist, i, k, touching, cb, at):
-    """Copy stored vector (i, k) of ``hist`` into rows at, at + BLOCK, at + 2 BLOCK of ``cb``, zeroing it (in
-    both) unless the pair is touching. Mutates ``hist[i, k]`` and ``cb``."""
-    for a in range(3):
-        h = hist[i, k, a] * touching
-        hist[i, k, a] = h
-        cb[at + a * BLOCK] = h
+    """Copy stored vector (i, k) of ``hist`` into rows at, at + BLOCK, at + 2 BLOCK of ``cb``; zero it in
+    ``hist`` when the pair is not touching. The one branch (bitwise-combined condition) is taken only in the
+    step a contact opens (entries that do not touch are zero already), so it predicts well and saves three
+    stores per entry. Mutates ``hist[i, k]`` and ``cb``."""
+    h0 = hist[i, k, 0]
+    h1 = hist[i, k, 1]
+    h2 = hist[i, k, 2]
+    cb[at] = h0
+    cb[at + BLOCK] = h1
+    cb[at + 2 * BLOCK] = h2
+    if ((h0 != 0.0) | (h1 != 0.0) | (h2 != 0.0)) & (touching == 0):
+        hist[i, k, 0] = 0.0
+        hist[i, k, 1] = 0.0
+        hist[i, k, 2] = 0.0
 
 
 @njit(**NJIT)
 def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift, hist_t, hist_r,
                 E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
-                diag, cdt_cap, uniform, cb, ci):
+                diag, cdt_cap, uniform, mono, cb, ci):
     """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Scans the list branch-free (every
     entry is written to the next slot, which advances only when it touches: ~30% of the entries do not, at
     random, and mispredicted branches cost more than the stores), zeroes the springs of entries that do not
@@ -315,6 +323,14 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
     if uniform >= 0:  # one material: every contact has the same constants; fill their rows once
         for c in range(B):
             _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, uniform, uniform)
+    if mono and hi > lo:  # identical spheres: radii, masses and inertias too (6 stores per entry fewer)
+        for c in range(B):
+            cb[K.R_RI * B + c] = radius[lo]
+            cb[K.R_RJ * B + c] = radius[lo]
+            cb[K.R_MI * B + c] = mass[lo]
+            cb[K.R_MJ * B + c] = mass[lo]
+            cb[K.R_II * B + c] = inertia[lo]
+            cb[K.R_IJ * B + c] = inertia[lo]
     for i in range(lo, hi):
         if not alive[i]:
             continue
@@ -351,10 +367,11 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
             cb[K.R_D0 * B + nc] = d0
             cb[K.R_D1 * B + nc] = d1
             cb[K.R_D2 * B + nc] = d2
-            cb[K.R_RI * B + nc] = ri
-            cb[K.R_RJ * B + nc] = rj
-            cb[K.R_MI * B + nc] = mi
-            cb[K.R_MJ * B + nc] = mass[j]
+            if not mono:
+                cb[K.R_RI * B + nc] = ri
+                cb[K.R_RJ * B + nc] = rj
+                cb[K.R_MI * B + nc] = mi
+                cb[K.R_MJ * B + nc] = mass[j]
             cb[K.R_DV0 * B + nc] = vi0 - v[j, 0]
             cb[K.R_DV1 * B + nc] = vi1 - v[j, 1]
             cb[K.R_DV2 * B + nc] = vi2 - v[j, 2]
@@ -370,7 +387,7 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
                 cb[K.R_WR0 * B + nc] = wi0 - wj0
                 cb[K.R_WR1 * B + nc] = wi1 - wj1
                 cb[K.R_WR2 * B + nc] = wi2 - wj2
-            if rolling == ROLL_CDT:
+            if rolling == ROLL_CDT and not mono:
                 cb[K.R_II * B + nc] = Ii
                 cb[K.R_IJ * B + nc] = inertia[j]
             ci[0, nc] = i
@@ -392,18 +409,19 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
 @njit(**NJIT_PARALLEL)
 def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift,
                 hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history,
-                v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, cbuf, cibuf):
+                v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, mono, cbuf, cibuf):
     """Pair contact forces over the half Verlet list, vectorised in blocks of BLOCK contacts per thread.
 
     Same arguments, results and mutations as :func:`pair_forces_scalar`, plus the per-thread gather buffers
     ``cbuf`` (T, NROWS * BLOCK) float64 and ``cibuf`` (T, 3, BLOCK) int64 (scratch). ``cdt_cap`` must be
     finite (1e200 = no CDT cap). ``uniform``: the material index when every particle has it (the pair constants
-    are then written once, not per contact), else -1."""
+    are then written once, not per contact), else -1. ``mono``: every particle has the same radius, mass and
+    inertia (those rows are then written once)."""
     nthreads = bounds.shape[0] - 1
     for t in prange(nthreads):
         _pair_chunk(t, bounds[t], bounds[t + 1], x, v, w, radius, mass, inertia, mat, alive, nl,
                     nl_count, shift, hist_t, hist_r, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model,
-                    rolling, history, v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, cbuf[t], cibuf[t])
+                    rolling, history, v_char, dt, fbuf, tbuf, diag, cdt_cap, uniform, mono, cbuf[t], cibuf[t])
 
 
 def pair_buffers(threads):

@@ -322,7 +322,7 @@ class Simulation:
                 self.hist_t, self.hist_r, *self._tabs, self._model_i, self._roll_i, self.history, self.v_char,
                 self.dt, self.fbuf, self.tbuf, self._pair_diag, self._cdt_cap)
         if self.pair_kernel == "blocked":
-            pair_forces(*args, self._uniform_material, *self._pair_scratch)
+            pair_forces(*args, self._uniform_material, self._mono, *self._pair_scratch)
         else:
             pair_forces_scalar(*args)
         walls_reduce_kick(self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
@@ -488,6 +488,9 @@ class Simulation:
         # one particle material: the pair kernel writes the pair constants once instead of per contact
         m = s.material[s.alive]
         self._uniform_material = int(m[0]) if len(m) and m.min() == m.max() else -1
+        # identical spheres (the thesis' 7 mm beads): the pair kernel writes radius, mass and inertia once
+        self._mono = bool(n and np.ptp(s.radius_m) == 0.0 and np.ptp(s.mass_kg) == 0.0
+                          and np.ptp(s.inertia_kg_m2) == 0.0)
         if self.x_ref is None or self.x_ref.shape != s.position_m.shape:
             self.x_ref = s.position_m.copy()
         else:
