@@ -85,7 +85,7 @@ class Simulation:
 
     Parameters (SI): ``state`` (:class:`ParticleState`), ``materials`` (:class:`MaterialTable`), ``box``
     (:class:`Box`), ``meshes`` (list of :class:`Mesh`), ``dt_s`` [s], ``gravity_m_s2`` (3,), ``model``
-    "hertz" | "hooke", ``rolling`` "off" | "cdt" | "epsd", ``skin_m`` Verlet skin [m] (default 0.15 of the
+    "hertz" | "hooke", ``rolling`` "off" | "cdt" | "epsd", ``skin_m`` Verlet skin [m] (default 0.3 of the
     mean diameter), ``v_char_m_s`` characteristic velocity for Hooke's k_n and the dt checks, ``threads``
     (None = all), ``exit_plane_z_m`` (a particle's first downward crossing is its exit time),
     ``remove_below_z_m`` (particles below are removed immediately; default box.lo z), ``max_overlap_fraction``
@@ -130,7 +130,7 @@ class Simulation:
         r = state.radius_m
         self.r_max = float(r.max()) if state.n else 0.0
         if skin_m is None:
-            skin_m = 0.15 * 2.0 * float(r.mean()) if state.n else 1e-3
+            skin_m = 0.3 * 2.0 * float(r.mean()) if state.n else 1e-3
         require(np.isfinite(skin_m) and skin_m > 0, "skin_m", skin_m, "> 0 m")
         self.skin = float(skin_m)
         for a in range(3):
@@ -198,7 +198,8 @@ class Simulation:
         self._spare_hist = None
         self._spare_list = None
         self.x_ref = None
-        self.bounds = None
+        self.bounds = self.bounds_walls = self.bounds_even = None
+        self.wall_entry_weight = 4  # wall-loop cost of one wall-list entry / of one particle's reduce + kick
         self.fbuf = None
         self._mesh_force = None
         self._rebuild()
@@ -291,7 +292,7 @@ class Simulation:
     def _one_step(self):
         s = self.state
         t0 = time.perf_counter()
-        kick_drift(self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n, s.torque_n_m,
+        kick_drift(self.bounds_even, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n, s.torque_n_m,
                    s.mass_kg, s.inertia_kg_m2, s.alive, self.x_ref, s.exit_time_s, self.exit_z, self.remove_z,
                    self.time_s, self.dt, self._kd_out)
         self.time_s += self.dt
@@ -325,7 +326,7 @@ class Simulation:
             pair_forces(*args, self._uniform_material, self._mono, *self._pair_scratch)
         else:
             pair_forces_scalar(*args)
-        walls_reduce_kick(self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
+        walls_reduce_kick(self.bounds_walls, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
                           s.torque_n_m, s.radius_m, s.mass_kg, s.inertia_kg_m2, s.material, s.alive, self.fbuf,
                           self.tbuf, self.wl_tri, self.wl_code, self.wl_count, self.shift, W.verts, W.tris,
                           W.topo_tris, W.tri_mesh, W.edge_nb, W.vt_start, W.vt_tris, W.mesh_active, W.mesh_vel,
@@ -499,15 +500,12 @@ class Simulation:
         self._have_list = True
         self.n_rebuilds += 1
         T = self.threads
-        # per-thread chunks balanced on (list entries + 1) per alive particle, at every rebuild: particles
-        # die where the hopper drains (low indices after the cell sort, z slowest), which would leave one
-        # thread short of work until the next compaction
-        if n:
-            work = np.cumsum((self.nl_count + 1 + self.wl_count) * s.alive)
-            cuts = np.searchsorted(work, np.arange(1, T) * (work[-1] / T))
-            self.bounds = np.concatenate([[0], cuts, [n]]).astype(np.int64)
-        else:
-            self.bounds = np.zeros(T + 1, np.int64)
+        # per-thread chunks, one set per kernel, each balanced on that kernel's work per particle (the arrays
+        # are compact and in cell order here): the pair loop on its list entries, the wall loop on the wall
+        # contacts it tests on top of the reduction and kick every particle costs, the drift evenly
+        self.bounds = _balanced_bounds(self.nl_count + 1, T)
+        self.bounds_walls = _balanced_bounds(1 + self.wall_entry_weight * self.wl_count, T)
+        self.bounds_even = _balanced_bounds(np.ones(n, np.int64), T)
         if self.fbuf is None or self.fbuf.shape[0] != T or self.fbuf.shape[1] < n:
             self.fbuf = np.zeros((T, n, 3))
             self.tbuf = np.zeros((T, n, 3))
@@ -543,6 +541,17 @@ class Simulation:
             if want <= self._wl_cap:
                 break
             self._wl_cap = int(want + 2)
+
+
+def _balanced_bounds(work, threads):
+    """Chunk starts (threads + 1,) int64 splitting particles 0..n-1 into contiguous chunks of about equal total
+    ``work`` (n,) (any non-negative per-particle cost)."""
+    n = len(work)
+    if n == 0:
+        return np.zeros(threads + 1, np.int64)
+    c = np.cumsum(work)
+    cuts = np.searchsorted(c, np.arange(1, threads) * (c[-1] / threads))
+    return np.concatenate([[0], cuts, [n]]).astype(np.int64)
 
 
 def warmup():

@@ -317,7 +317,8 @@ def test_particle_behind_one_sided_wall_is_reported(depth):
         sim.run(100)
 
 
-def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=True, skin_m=None, drift_m_s=0.0):
+def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=True, skin_m=None, drift_m_s=0.0,
+                   identical=False):
     """A jammed, spinning, periodic (x, y) cluster of polydisperse beads of two materials: every contact branch
     (sticking, sliding, rolling capped and not) is exercised."""
     rng = np.random.default_rng(seed)
@@ -325,7 +326,7 @@ def _dense_cluster(model, rolling, mu, kernel, n_side=5, seed=11, two_materials=
     g = (np.arange(n_side) + 0.5) * (L / n_side)
     pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.uniform(-2e-4, 2e-4, (n_side ** 3, 3))
     n = len(pos)
-    radii = R_BEAD * rng.uniform(0.97, 1.03, n)
+    radii = R_BEAD * (np.ones(n) if identical else rng.uniform(0.97, 1.03, n))
     if drift_m_s:  # a drifting cluster starts with a layer just inside the periodic x and y boundaries
         pos[:, :2] = (pos[:, :2] + 0.003) % L
     vel = rng.normal(0, 0.2, (n, 3)) + np.array([drift_m_s, 0.6 * drift_m_s, 0.0])
@@ -372,6 +373,26 @@ def test_blocked_pair_kernel_equals_scalar_kernel(model, rolling, mu, two_materi
     assert a.elastic_energy_j() == pytest.approx(b.elastic_energy_j(), rel=1e-9)
     assert a._pair_diag[:, 0].max() == pytest.approx(b._pair_diag[:, 0].max(), rel=1e-9)
     assert contacts > 6 * 100  # a jammed cluster: many contacts per step
+
+
+@pytest.mark.parametrize("model, rolling", [("hertz", "cdt"), ("hooke", "epsd")])
+def test_blocked_pair_kernel_equals_scalar_for_identical_spheres(model, rolling):
+    """Identical spheres of one material (the thesis' 7 mm beads) take the kernel's path that writes radius,
+    mass, inertia and the pair constants once per block: the same trajectories as the scalar reference to 1e-9
+    after 300 jammed steps."""
+    a = _dense_cluster(model, rolling, 0.3, "blocked", two_materials=False, identical=True)
+    b = _dense_cluster(model, rolling, 0.3, "scalar", two_materials=False, identical=True)
+    assert a._mono and a._uniform_material == 0
+    a.run(300)
+    b.run(300)
+    sa, sb = a.state, b.state
+    assert np.array_equal(sa.particle_id, sb.particle_id)
+    assert np.allclose(sa.position_m, sb.position_m, rtol=0, atol=1e-9 * R_BEAD)
+    w_scale = np.abs(sb.angular_velocity_rad_s).max()
+    assert np.allclose(sa.angular_velocity_rad_s, sb.angular_velocity_rad_s, rtol=1e-9, atol=1e-9 * w_scale)
+    assert np.allclose(a.hist_t, b.hist_t, rtol=1e-8, atol=1e-9 * np.abs(b.hist_t).max())
+    assert a.elastic_energy_j() == pytest.approx(b.elastic_energy_j(), rel=1e-9)
+    assert a._pair_diag[:, 2].sum() > 100
 
 
 @pytest.mark.parametrize("rolling", ["cdt", "epsd"])

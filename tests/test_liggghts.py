@@ -90,7 +90,7 @@ def test_deck_states_materials_model_dt_and_files(tmp_path):
     assert "timestep 5e-05" in cmds
     assert "soft_particles yes" in cmds                       # E below 5e6 Pa
     assert "boundary p f f" in cmds and "processors 1 * 1" in cmds
-    assert "neighbor 0.00105 bin" in cmds                      # 0.15 x 7 mm, as the runner's skin
+    assert "neighbor 0.0021 bin" in cmds                       # 0.3 x 7 mm, as the runner's skin
     assert f"read_data {lg.DATA_NAME}" in cmds
     assert cmds.index("soft_particles yes") < cmds.index(f"read_data {lg.DATA_NAME}")
     # exact count, the case's density and diameter

@@ -297,7 +297,8 @@ SCHEMA: tuple[Field, ...] = (
     Field("output.vtk", "bool", "also write VTK files of the snapshots", False),
     # --- engine
     Field("engine.threads", "int", "worker threads (0 = all cores)", 0, lo=0),
-    Field("engine.skin_fraction", "float", "Verlet skin as a fraction of the mean diameter", 0.15, lo=0.0,
+    Field("engine.skin_fraction", "float", "Verlet skin as a fraction of the mean diameter (0.3: fewest rebuilds "
+          "for the least extra list work in drains, BENCHMARKS.md)", 0.3, lo=0.0,
           hi=1.0, lo_open=True),
     Field("engine.max_overlap_fraction", "float", "blow-up bound: largest contact overlap as a fraction of the "
           "smaller radius before the run stops (soft Hooke springs settle deeper)", 0.5, lo=0.0, hi=1.0,
