@@ -310,7 +310,9 @@ def _gather_stored(hist, i, k, touching, cb, at):
 def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift, hist_t, hist_r,
                 E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
                 diag, cdt_cap, uniform, mono, cb, ci):
-    """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Scans the list branch-free (every
+    """Serial tier of :func:`pair_forces`: particles lo..hi-1 of thread t. Particle, partner and slot indices
+    are unsigned (np.uint64): numba wraps negative signed indices, a compare and select on each of the ~25 array
+    accesses per entry that LLVM cannot prove away (-7% for the kernel). Scans the list branch-free (every
     entry is written to the next slot, which advances only when it touches: ~30% of the entries do not, at
     random, and mispredicted branches cost more than the stores), zeroes the springs of entries that do not
     touch, and runs
@@ -319,7 +321,7 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
     B = BLOCK
     acc = np.zeros(4)
     acc[1] = -1.0
-    nc = 0
+    nc = np.uint64(0)
     if uniform >= 0:  # one material: every contact has the same constants; fill their rows once
         for c in range(B):
             _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, uniform, uniform)
@@ -331,7 +333,7 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
             cb[K.R_MJ * B + c] = mass[lo]
             cb[K.R_II * B + c] = inertia[lo]
             cb[K.R_IJ * B + c] = inertia[lo]
-    for i in range(lo, hi):
+    for i in range(np.uint64(lo), np.uint64(hi)):
         if not alive[i]:
             continue
         xi0 = x[i, 0]
@@ -349,8 +351,8 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
         wi2 = w[i, 2]
         for k in range(nl_count[i]):
             e = nl[i, k]
-            j = e >> ENTRY_SHIFT
-            cc = e & CODE_MASK
+            j = np.uint64(e) >> np.uint64(ENTRY_SHIFT)
+            cc = np.uint64(e) & np.uint64(CODE_MASK)
             d0 = x[j, 0] + shift[cc, 0] - xi0
             d1 = x[j, 1] + shift[cc, 1] - xi1
             d2 = x[j, 2] + shift[cc, 2] - xi2
@@ -393,11 +395,11 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
             ci[0, nc] = i
             ci[1, nc] = j
             ci[2, nc] = k
-            nc += touching
-            if nc == B:
+            nc += np.uint64(touching)
+            if nc == np.uint64(B):
                 _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap,
                             acc)
-                nc = 0
+                nc = np.uint64(0)
     if nc > 0:
         _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap, acc)
     diag[t, 0] = acc[0]
@@ -426,7 +428,7 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count
 
 def pair_buffers(threads):
     """Per-thread scratch of :func:`pair_forces`: (cbuf (T, NROWS * BLOCK), cibuf (T, 3, BLOCK))."""
-    return np.zeros((threads, NROWS * BLOCK)), np.zeros((threads, 3, BLOCK), np.int64)
+    return np.zeros((threads, NROWS * BLOCK)), np.zeros((threads, 3, BLOCK), np.uint64)
 
 
 @njit(**NJIT)
@@ -479,7 +481,7 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
             mesh_force[t, mm, 0] = 0.0
             mesh_force[t, mm, 1] = 0.0
             mesh_force[t, mm, 2] = 0.0
-        for i in range(bounds[t], bounds[t + 1]):
+        for i in range(np.uint64(bounds[t]), np.uint64(bounds[t + 1])):  # unsigned: no wraparound code
             if not alive[i]:
                 continue
             F0 = 0.0

@@ -24,7 +24,7 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
     for t in prange(nthreads):
         dmax = 0.0
         removed = 0.0
-        for i in range(bounds[t], bounds[t + 1]):
+        for i in range(np.uint64(bounds[t]), np.uint64(bounds[t + 1])):  # unsigned: no wraparound code
             if not alive[i]:
                 continue
             h = 0.5 * dt / mass[i]
