@@ -7,6 +7,8 @@ relative to the partner at the contact point [m/s]. Forces are on particle i [N]
 """
 import math
 
+import numpy as np
+
 from numba import njit
 
 from dem.config import NJIT
@@ -162,6 +164,13 @@ R_N0, R_N1, R_N2, R_DELTA, R_REFF, R_MEFF, R_VN, R_VT0, R_VT1, R_VT2 = range(32,
 R_FEL, R_GN, R_KT, R_GT, R_KN, R_FN = range(42, 48)
 R_F0, R_F1, R_F2, R_M0, R_M1, R_M2, R_C0, R_C1, R_C2, R_FRAC, R_EEL = range(48, 59)
 NROWS = 59
+# Row offsets r * BLOCK as unsigned constants: with an unsigned contact index c, cb[O_X + c] is an unsigned index,
+# for which numba emits no negative-index wraparound (a compare and select per access that LLVM cannot remove
+# from a signed sum). Every block loop therefore runs c over range(np.uint64(nc)).
+for _name, _row in list(globals().items()):
+    if _name.startswith("R_") and isinstance(_row, int):
+        globals()["O_" + _name[2:]] = np.uint64(_row * BLOCK)
+del _name, _row
 
 
 @njit(**NJIT)
@@ -182,37 +191,37 @@ def geometry_block(nc, cb):
     """Unit normal n (i -> j), overlap delta [m], R* [m], m* [kg], normal approach speed vn and tangential slip
     vt of i's contact point relative to j's [m/s] (vr = v_i - v_j + (r_i w_i + r_j w_j) x n). Writes rows
     R_N*, R_DELTA, R_REFF, R_MEFF, R_VN, R_VT*."""
-    for c in range(nc):
-        d0 = cb[R_D0 * BLOCK + c]
-        d1 = cb[R_D1 * BLOCK + c]
-        d2 = cb[R_D2 * BLOCK + c]
-        ri = cb[R_RI * BLOCK + c]
-        rj = cb[R_RJ * BLOCK + c]
+    for c in range(np.uint64(nc)):
+        d0 = cb[O_D0 + c]
+        d1 = cb[O_D1 + c]
+        d2 = cb[O_D2 + c]
+        ri = cb[O_RI + c]
+        rj = cb[O_RJ + c]
         rs = ri + rj
-        mi = cb[R_MI * BLOCK + c]
-        mj = cb[R_MJ * BLOCK + c]
+        mi = cb[O_MI + c]
+        mj = cb[O_MJ + c]
         dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         inv = 1.0 / dist
         n0 = d0 * inv
         n1 = d1 * inv
         n2 = d2 * inv
-        a0 = cb[R_A0 * BLOCK + c]
-        a1 = cb[R_A1 * BLOCK + c]
-        a2 = cb[R_A2 * BLOCK + c]
-        vr0 = cb[R_DV0 * BLOCK + c] + (a1 * n2 - a2 * n1)
-        vr1 = cb[R_DV1 * BLOCK + c] + (a2 * n0 - a0 * n2)
-        vr2 = cb[R_DV2 * BLOCK + c] + (a0 * n1 - a1 * n0)
+        a0 = cb[O_A0 + c]
+        a1 = cb[O_A1 + c]
+        a2 = cb[O_A2 + c]
+        vr0 = cb[O_DV0 + c] + (a1 * n2 - a2 * n1)
+        vr1 = cb[O_DV1 + c] + (a2 * n0 - a0 * n2)
+        vr2 = cb[O_DV2 + c] + (a0 * n1 - a1 * n0)
         vn = vr0 * n0 + vr1 * n1 + vr2 * n2
-        cb[R_N0 * BLOCK + c] = n0
-        cb[R_N1 * BLOCK + c] = n1
-        cb[R_N2 * BLOCK + c] = n2
-        cb[R_DELTA * BLOCK + c] = rs - dist
-        cb[R_REFF * BLOCK + c] = ri * rj / rs
-        cb[R_MEFF * BLOCK + c] = mi * mj / (mi + mj)
-        cb[R_VN * BLOCK + c] = vn
-        cb[R_VT0 * BLOCK + c] = vr0 - vn * n0
-        cb[R_VT1 * BLOCK + c] = vr1 - vn * n1
-        cb[R_VT2 * BLOCK + c] = vr2 - vn * n2
+        cb[O_N0 + c] = n0
+        cb[O_N1 + c] = n1
+        cb[O_N2 + c] = n2
+        cb[O_DELTA + c] = rs - dist
+        cb[O_REFF + c] = ri * rj / rs
+        cb[O_MEFF + c] = mi * mj / (mi + mj)
+        cb[O_VN + c] = vn
+        cb[O_VT0 + c] = vr0 - vn * n0
+        cb[O_VT1 + c] = vr1 - vn * n1
+        cb[O_VT2 + c] = vr2 - vn * n2
 
 
 @njit(**NJIT)
@@ -220,39 +229,39 @@ def _store_normal(cb, c, fel, gn, kt, gt, kn):
     """Write a normal law's coefficients (rows R_FEL, R_GN, R_KT, R_GT, R_KN) and the normal force
     F = -(fel + gamma_n vn) n (R_FN, R_F*) of contact c: the common tail of :func:`hertz_block` and
     :func:`hooke_block` (inlined into their loops)."""
-    fn = fel + gn * cb[R_VN * BLOCK + c]
-    cb[R_FEL * BLOCK + c] = fel
-    cb[R_GN * BLOCK + c] = gn
-    cb[R_KT * BLOCK + c] = kt
-    cb[R_GT * BLOCK + c] = gt
-    cb[R_KN * BLOCK + c] = kn
-    cb[R_FN * BLOCK + c] = fn
-    cb[R_F0 * BLOCK + c] = -fn * cb[R_N0 * BLOCK + c]
-    cb[R_F1 * BLOCK + c] = -fn * cb[R_N1 * BLOCK + c]
-    cb[R_F2 * BLOCK + c] = -fn * cb[R_N2 * BLOCK + c]
+    fn = fel + gn * cb[O_VN + c]
+    cb[O_FEL + c] = fel
+    cb[O_GN + c] = gn
+    cb[O_KT + c] = kt
+    cb[O_GT + c] = gt
+    cb[O_KN + c] = kn
+    cb[O_FN + c] = fn
+    cb[O_F0 + c] = -fn * cb[O_N0 + c]
+    cb[O_F1 + c] = -fn * cb[O_N1 + c]
+    cb[O_F2 + c] = -fn * cb[O_N2 + c]
 
 
 @njit(**NJIT)
 def hertz_block(nc, cb):
     """:func:`hertz_coefficients` over a block, plus the normal force F = -(fel + gamma_n vn) n. Writes R_FEL,
     R_GN, R_KT, R_GT, R_KN, R_FN, R_F*."""
-    for c in range(nc):
-        delta = cb[R_DELTA * BLOCK + c]
-        srd = math.sqrt(cb[R_REFF * BLOCK + c] * delta)
-        kn = 4.0 / 3.0 * cb[R_E * BLOCK + c] * srd
-        q = math.sqrt(srd * cb[R_MEFF * BLOCK + c])
-        _store_normal(cb, c, kn * delta, cb[R_DN * BLOCK + c] * q, 8.0 * cb[R_G * BLOCK + c] * srd,
-                      cb[R_DT * BLOCK + c] * q, kn)
+    for c in range(np.uint64(nc)):
+        delta = cb[O_DELTA + c]
+        srd = math.sqrt(cb[O_REFF + c] * delta)
+        kn = 4.0 / 3.0 * cb[O_E + c] * srd
+        q = math.sqrt(srd * cb[O_MEFF + c])
+        _store_normal(cb, c, kn * delta, cb[O_DN + c] * q, 8.0 * cb[O_G + c] * srd,
+                      cb[O_DT + c] * q, kn)
 
 
 @njit(**NJIT)
 def hooke_block(nc, cb, v_char):
     """:func:`hooke_coefficients` over a block (the fifth root is a scalar pow: Hooke is not vectorised), plus
     the normal force. Writes the rows :func:`hertz_block` writes."""
-    for c in range(nc):
-        delta = cb[R_DELTA * BLOCK + c]
-        fel, gn, kt, gt, kn = hooke_coefficients(delta, cb[R_REFF * BLOCK + c], cb[R_MEFF * BLOCK + c],
-                                                 cb[R_E * BLOCK + c], v_char, cb[R_HD * BLOCK + c])
+    for c in range(np.uint64(nc)):
+        delta = cb[O_DELTA + c]
+        fel, gn, kt, gt, kn = hooke_coefficients(delta, cb[O_REFF + c], cb[O_MEFF + c],
+                                                 cb[O_E + c], v_char, cb[O_HD + c])
         _store_normal(cb, c, fel, gn, kt, gt, kn)
 
 
@@ -261,35 +270,35 @@ def tangential_history_block(nc, cb, dt):
     """:func:`tangential_history` (thesis Eq. 57) over a block, branch-free: the spring s (rows R_S*) is rotated
     onto the tangent plane keeping its length, incremented by vt dt, and scaled by min(1, mu |F_n| / (k_t |s|));
     the damping acts only while sticking. Adds F_t to R_F*, writes R_S*."""
-    for c in range(nc):
-        n0 = cb[R_N0 * BLOCK + c]
-        n1 = cb[R_N1 * BLOCK + c]
-        n2 = cb[R_N2 * BLOCK + c]
-        vt0 = cb[R_VT0 * BLOCK + c]
-        vt1 = cb[R_VT1 * BLOCK + c]
-        vt2 = cb[R_VT2 * BLOCK + c]
-        s0 = cb[R_S0 * BLOCK + c]
-        s1 = cb[R_S1 * BLOCK + c]
-        s2 = cb[R_S2 * BLOCK + c]
-        kt = cb[R_KT * BLOCK + c]
+    for c in range(np.uint64(nc)):
+        n0 = cb[O_N0 + c]
+        n1 = cb[O_N1 + c]
+        n2 = cb[O_N2 + c]
+        vt0 = cb[O_VT0 + c]
+        vt1 = cb[O_VT1 + c]
+        vt2 = cb[O_VT2 + c]
+        s0 = cb[O_S0 + c]
+        s1 = cb[O_S1 + c]
+        s2 = cb[O_S2 + c]
+        kt = cb[O_KT + c]
         s0, s1, s2 = _rotate_keeping_length(s0, s1, s2, n0, n1, n2)
         s0 += vt0 * dt
         s1 += vt1 * dt
         s2 += vt2 * dt
         smag = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-        f_fric = cb[R_MU * BLOCK + c] * abs(cb[R_FN * BLOCK + c])
+        f_fric = cb[O_MU + c] * abs(cb[O_FN + c])
         f_spring = kt * smag
         ratio = min(f_fric / max(f_spring, _TINY), 1.0)
-        g = cb[R_GT * BLOCK + c] * (f_spring <= f_fric)
+        g = cb[O_GT + c] * (f_spring <= f_fric)
         s0 *= ratio
         s1 *= ratio
         s2 *= ratio
-        cb[R_S0 * BLOCK + c] = s0
-        cb[R_S1 * BLOCK + c] = s1
-        cb[R_S2 * BLOCK + c] = s2
-        cb[R_F0 * BLOCK + c] -= kt * s0 + g * vt0
-        cb[R_F1 * BLOCK + c] -= kt * s1 + g * vt1
-        cb[R_F2 * BLOCK + c] -= kt * s2 + g * vt2
+        cb[O_S0 + c] = s0
+        cb[O_S1 + c] = s1
+        cb[O_S2 + c] = s2
+        cb[O_F0 + c] -= kt * s0 + g * vt0
+        cb[O_F1 + c] -= kt * s1 + g * vt1
+        cb[O_F2 + c] -= kt * s2 + g * vt2
 
 
 @njit(**NJIT)
@@ -297,71 +306,71 @@ def cdt_block(nc, cb, dt, cdt_cap):
     """:func:`cdt_torque` (thesis Eq. 43-45) over a block: M = -min(mu_r R* F_n, |w_rel| I_eff / dt) w_rel/|w_rel|
     with I_eff = cdt_cap I_i I_j / (I_i + I_j) (cdt_cap must be finite: 1e200 stands for 'no cap'). Writes R_M*."""
     inv_dt = 1.0 / dt
-    for c in range(nc):
-        w0 = cb[R_WR0 * BLOCK + c]
-        w1 = cb[R_WR1 * BLOCK + c]
-        w2 = cb[R_WR2 * BLOCK + c]
-        Ii = cb[R_II * BLOCK + c]
-        Ij = cb[R_IJ * BLOCK + c]
+    for c in range(np.uint64(nc)):
+        w0 = cb[O_WR0 + c]
+        w1 = cb[O_WR1 + c]
+        w2 = cb[O_WR2 + c]
+        Ii = cb[O_II + c]
+        Ij = cb[O_IJ + c]
         wmag = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        m = min(cb[R_MUR * BLOCK + c] * cb[R_REFF * BLOCK + c] * max(cb[R_FEL * BLOCK + c], 0.0),
+        m = min(cb[O_MUR + c] * cb[O_REFF + c] * max(cb[O_FEL + c], 0.0),
                 wmag * (cdt_cap * Ii * Ij / (Ii + Ij)) * inv_dt)
         sw = -m / max(wmag, _TINY)
-        cb[R_M0 * BLOCK + c] = sw * w0
-        cb[R_M1 * BLOCK + c] = sw * w1
-        cb[R_M2 * BLOCK + c] = sw * w2
+        cb[O_M0 + c] = sw * w0
+        cb[O_M1 + c] = sw * w1
+        cb[O_M2 + c] = sw * w2
 
 
 @njit(**NJIT)
 def epsd_block(nc, cb, dt):
     """:func:`epsd_torque` over a block: the stored torque (rows R_Q*) is rotated onto the tangent plane,
     incremented by -k_r w_roll dt (k_r = 2.25 k_n mu_r^2 R*^2) and capped at mu_r R* F_n. Writes R_Q*, R_M*."""
-    for c in range(nc):
-        n0 = cb[R_N0 * BLOCK + c]
-        n1 = cb[R_N1 * BLOCK + c]
-        n2 = cb[R_N2 * BLOCK + c]
-        q0 = cb[R_Q0 * BLOCK + c]
-        q1 = cb[R_Q1 * BLOCK + c]
-        q2 = cb[R_Q2 * BLOCK + c]
-        w0 = cb[R_WR0 * BLOCK + c]
-        w1 = cb[R_WR1 * BLOCK + c]
-        w2 = cb[R_WR2 * BLOCK + c]
-        mur = cb[R_MUR * BLOCK + c]
-        R = cb[R_REFF * BLOCK + c]
+    for c in range(np.uint64(nc)):
+        n0 = cb[O_N0 + c]
+        n1 = cb[O_N1 + c]
+        n2 = cb[O_N2 + c]
+        q0 = cb[O_Q0 + c]
+        q1 = cb[O_Q1 + c]
+        q2 = cb[O_Q2 + c]
+        w0 = cb[O_WR0 + c]
+        w1 = cb[O_WR1 + c]
+        w2 = cb[O_WR2 + c]
+        mur = cb[O_MUR + c]
+        R = cb[O_REFF + c]
         q0, q1, q2 = _rotate_keeping_length(q0, q1, q2, n0, n1, n2)
         wn = w0 * n0 + w1 * n1 + w2 * n2
-        kr_dt = 2.25 * cb[R_KN * BLOCK + c] * mur * mur * R * R * dt
+        kr_dt = 2.25 * cb[O_KN + c] * mur * mur * R * R * dt
         q0 -= kr_dt * (w0 - wn * n0)
         q1 -= kr_dt * (w1 - wn * n1)
         q2 -= kr_dt * (w2 - wn * n2)
-        mmax = mur * R * max(cb[R_FEL * BLOCK + c], 0.0)
+        mmax = mur * R * max(cb[O_FEL + c], 0.0)
         mag = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
         r = min(mmax / max(mag, _TINY), 1.0)
         q0 *= r
         q1 *= r
         q2 *= r
-        cb[R_Q0 * BLOCK + c] = q0
-        cb[R_Q1 * BLOCK + c] = q1
-        cb[R_Q2 * BLOCK + c] = q2
-        cb[R_M0 * BLOCK + c] = q0
-        cb[R_M1 * BLOCK + c] = q1
-        cb[R_M2 * BLOCK + c] = q2
+        cb[O_Q0 + c] = q0
+        cb[O_Q1 + c] = q1
+        cb[O_Q2 + c] = q2
+        cb[O_M0 + c] = q0
+        cb[O_M1 + c] = q1
+        cb[O_M2 + c] = q2
 
 
 @njit(**NJIT)
 def finish_block(nc, cb):
     """n x F (the lever of the tangential force's torque), overlap / smaller radius and F_el delta (for the
     elastic energy). Writes R_C*, R_FRAC, R_EEL."""
-    for c in range(nc):
-        n0 = cb[R_N0 * BLOCK + c]
-        n1 = cb[R_N1 * BLOCK + c]
-        n2 = cb[R_N2 * BLOCK + c]
-        f0 = cb[R_F0 * BLOCK + c]
-        f1 = cb[R_F1 * BLOCK + c]
-        f2 = cb[R_F2 * BLOCK + c]
-        delta = cb[R_DELTA * BLOCK + c]
-        cb[R_C0 * BLOCK + c] = n1 * f2 - n2 * f1
-        cb[R_C1 * BLOCK + c] = n2 * f0 - n0 * f2
-        cb[R_C2 * BLOCK + c] = n0 * f1 - n1 * f0
-        cb[R_FRAC * BLOCK + c] = delta / min(cb[R_RI * BLOCK + c], cb[R_RJ * BLOCK + c])
-        cb[R_EEL * BLOCK + c] = cb[R_FEL * BLOCK + c] * delta
+    for c in range(np.uint64(nc)):
+        n0 = cb[O_N0 + c]
+        n1 = cb[O_N1 + c]
+        n2 = cb[O_N2 + c]
+        f0 = cb[O_F0 + c]
+        f1 = cb[O_F1 + c]
+        f2 = cb[O_F2 + c]
+        delta = cb[O_DELTA + c]
+        cb[O_C0 + c] = n1 * f2 - n2 * f1
+        cb[O_C1 + c] = n2 * f0 - n0 * f2
+        cb[O_C2 + c] = n0 * f1 - n1 * f0
+        cb[O_FRAC + c] = delta / min(cb[O_RI + c], cb[O_RJ + c])
+        cb[O_EEL + c] = cb[O_FEL + c] * delta

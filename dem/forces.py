@@ -221,13 +221,12 @@ def _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, histo
     worst = acc[0]
     worst_i = acc[1]
     e_el = acc[3]
-    B = BLOCK
-    for c in range(nc):
+    for c in range(np.uint64(nc)):
         i = ci[0, c]
         j = ci[1, c]
-        f0 = cb[K.R_F0 * B + c]
-        f1 = cb[K.R_F1 * B + c]
-        f2 = cb[K.R_F2 * B + c]
+        f0 = cb[K.O_F0 + c]
+        f1 = cb[K.O_F1 + c]
+        f2 = cb[K.O_F2 + c]
         fbuf[t, i, 0] += f0
         fbuf[t, i, 1] += f1
         fbuf[t, i, 2] += f2
@@ -235,15 +234,15 @@ def _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, histo
         fbuf[t, j, 1] -= f1
         fbuf[t, j, 2] -= f2
         # torque of the tangential force r n x F on both (same sign), rolling torque +M on i, -M on j
-        ri = cb[K.R_RI * B + c]
-        rj = cb[K.R_RJ * B + c]
-        c0 = cb[K.R_C0 * B + c]
-        c1 = cb[K.R_C1 * B + c]
-        c2 = cb[K.R_C2 * B + c]
+        ri = cb[K.O_RI + c]
+        rj = cb[K.O_RJ + c]
+        c0 = cb[K.O_C0 + c]
+        c1 = cb[K.O_C1 + c]
+        c2 = cb[K.O_C2 + c]
         if rolling != 0:
-            m0 = cb[K.R_M0 * B + c]
-            m1 = cb[K.R_M1 * B + c]
-            m2 = cb[K.R_M2 * B + c]
+            m0 = cb[K.O_M0 + c]
+            m1 = cb[K.O_M1 + c]
+            m2 = cb[K.O_M2 + c]
         else:
             m0 = 0.0
             m1 = 0.0
@@ -256,19 +255,19 @@ def _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, histo
         tbuf[t, j, 2] += rj * c2 - m2
         if history:
             k = ci[2, c]
-            hist_t[i, k, 0] = cb[K.R_S0 * B + c]
-            hist_t[i, k, 1] = cb[K.R_S1 * B + c]
-            hist_t[i, k, 2] = cb[K.R_S2 * B + c]
+            hist_t[i, k, 0] = cb[K.O_S0 + c]
+            hist_t[i, k, 1] = cb[K.O_S1 + c]
+            hist_t[i, k, 2] = cb[K.O_S2 + c]
         if rolling == ROLL_EPSD:
             k = ci[2, c]
-            hist_r[i, k, 0] = cb[K.R_Q0 * B + c]
-            hist_r[i, k, 1] = cb[K.R_Q1 * B + c]
-            hist_r[i, k, 2] = cb[K.R_Q2 * B + c]
-        fr = cb[K.R_FRAC * B + c]
+            hist_r[i, k, 0] = cb[K.O_Q0 + c]
+            hist_r[i, k, 1] = cb[K.O_Q1 + c]
+            hist_r[i, k, 2] = cb[K.O_Q2 + c]
+        fr = cb[K.O_FRAC + c]
         if fr > worst:
             worst = fr
             worst_i = i
-        e_el += cb[K.R_EEL * B + c]
+        e_el += cb[K.O_EEL + c]
     acc[0] = worst
     acc[1] = worst_i
     acc[2] += nc
@@ -278,19 +277,19 @@ def _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, histo
 @njit(**NJIT)
 def _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, a, b):
     """Write the constants of material pair (a, b) into contact slot c of the block buffer."""
-    B = BLOCK
-    cb[K.R_E * B + c] = E_tab[a, b]
-    cb[K.R_G * B + c] = G_tab[a, b]
-    cb[K.R_DN * B + c] = dn_tab[a, b]
-    cb[K.R_DT * B + c] = dt_tab[a, b]
-    cb[K.R_HD * B + c] = hd_tab[a, b]
-    cb[K.R_MU * B + c] = mu_tab[a, b]
-    cb[K.R_MUR * B + c] = mur_tab[a, b]
+    cb[K.O_E + c] = E_tab[a, b]
+    cb[K.O_G + c] = G_tab[a, b]
+    cb[K.O_DN + c] = dn_tab[a, b]
+    cb[K.O_DT + c] = dt_tab[a, b]
+    cb[K.O_HD + c] = hd_tab[a, b]
+    cb[K.O_MU + c] = mu_tab[a, b]
+    cb[K.O_MUR + c] = mur_tab[a, b]
 
 
 @njit(**NJIT)
 def _gather_stored(hist, i, k, touching, cb, at):
-    """Copy stored vector (i, k) of ``hist`` into rows at, at + BLOCK, at + 2 BLOCK of ``cb``; zero it in
+    """Copy stored vector (i, k) of ``hist`` into rows at, at + BLOCK, at + 2 BLOCK of ``cb`` (``at`` unsigned,
+    see dem.contact's O_ offsets); zero it in
     ``hist`` when the pair is not touching. The one branch (bitwise-combined condition) is taken only in the
     step a contact opens (entries that do not touch are zero already), so it predicts well and saves three
     stores per entry. Mutates ``hist[i, k]`` and ``cb``."""
@@ -298,8 +297,8 @@ def _gather_stored(hist, i, k, touching, cb, at):
     h1 = hist[i, k, 1]
     h2 = hist[i, k, 2]
     cb[at] = h0
-    cb[at + BLOCK] = h1
-    cb[at + 2 * BLOCK] = h2
+    cb[at + np.uint64(BLOCK)] = h1
+    cb[at + np.uint64(2 * BLOCK)] = h2
     if ((h0 != 0.0) | (h1 != 0.0) | (h2 != 0.0)) & (touching == 0):
         hist[i, k, 0] = 0.0
         hist[i, k, 1] = 0.0
@@ -323,16 +322,16 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
     acc[1] = -1.0
     nc = np.uint64(0)
     if uniform >= 0:  # one material: every contact has the same constants; fill their rows once
-        for c in range(B):
+        for c in range(np.uint64(B)):
             _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, uniform, uniform)
     if mono and hi > lo:  # identical spheres: radii, masses and inertias too (6 stores per entry fewer)
-        for c in range(B):
-            cb[K.R_RI * B + c] = radius[lo]
-            cb[K.R_RJ * B + c] = radius[lo]
-            cb[K.R_MI * B + c] = mass[lo]
-            cb[K.R_MJ * B + c] = mass[lo]
-            cb[K.R_II * B + c] = inertia[lo]
-            cb[K.R_IJ * B + c] = inertia[lo]
+        for c in range(np.uint64(B)):
+            cb[K.O_RI + c] = radius[lo]
+            cb[K.O_RJ + c] = radius[lo]
+            cb[K.O_MI + c] = mass[lo]
+            cb[K.O_MJ + c] = mass[lo]
+            cb[K.O_II + c] = inertia[lo]
+            cb[K.O_IJ + c] = inertia[lo]
     for i in range(np.uint64(lo), np.uint64(hi)):
         if not alive[i]:
             continue
@@ -362,36 +361,36 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
             # branch-free: every entry is gathered (slot nc is reused unless touching); a stored spring that is
             # not touching is zeroed here, a touching one is overwritten with its update by the scatter
             if history:
-                _gather_stored(hist_t, i, k, touching, cb, K.R_S0 * B + nc)
+                _gather_stored(hist_t, i, k, touching, cb, K.O_S0 + nc)
             if rolling == ROLL_EPSD:
-                _gather_stored(hist_r, i, k, touching, cb, K.R_Q0 * B + nc)
+                _gather_stored(hist_r, i, k, touching, cb, K.O_Q0 + nc)
             b = mat[j] if uniform < 0 else 0
-            cb[K.R_D0 * B + nc] = d0
-            cb[K.R_D1 * B + nc] = d1
-            cb[K.R_D2 * B + nc] = d2
+            cb[K.O_D0 + nc] = d0
+            cb[K.O_D1 + nc] = d1
+            cb[K.O_D2 + nc] = d2
             if not mono:
-                cb[K.R_RI * B + nc] = ri
-                cb[K.R_RJ * B + nc] = rj
-                cb[K.R_MI * B + nc] = mi
-                cb[K.R_MJ * B + nc] = mass[j]
-            cb[K.R_DV0 * B + nc] = vi0 - v[j, 0]
-            cb[K.R_DV1 * B + nc] = vi1 - v[j, 1]
-            cb[K.R_DV2 * B + nc] = vi2 - v[j, 2]
+                cb[K.O_RI + nc] = ri
+                cb[K.O_RJ + nc] = rj
+                cb[K.O_MI + nc] = mi
+                cb[K.O_MJ + nc] = mass[j]
+            cb[K.O_DV0 + nc] = vi0 - v[j, 0]
+            cb[K.O_DV1 + nc] = vi1 - v[j, 1]
+            cb[K.O_DV2 + nc] = vi2 - v[j, 2]
             wj0 = w[j, 0]
             wj1 = w[j, 1]
             wj2 = w[j, 2]
-            cb[K.R_A0 * B + nc] = ri * wi0 + rj * wj0
-            cb[K.R_A1 * B + nc] = ri * wi1 + rj * wj1
-            cb[K.R_A2 * B + nc] = ri * wi2 + rj * wj2
+            cb[K.O_A0 + nc] = ri * wi0 + rj * wj0
+            cb[K.O_A1 + nc] = ri * wi1 + rj * wj1
+            cb[K.O_A2 + nc] = ri * wi2 + rj * wj2
             if uniform < 0:  # mixed materials: the pair's constants per contact (else filled once, above)
                 _pair_constants(cb, nc, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, a, b)
             if rolling != 0:
-                cb[K.R_WR0 * B + nc] = wi0 - wj0
-                cb[K.R_WR1 * B + nc] = wi1 - wj1
-                cb[K.R_WR2 * B + nc] = wi2 - wj2
+                cb[K.O_WR0 + nc] = wi0 - wj0
+                cb[K.O_WR1 + nc] = wi1 - wj1
+                cb[K.O_WR2 + nc] = wi2 - wj2
             if rolling == ROLL_CDT and not mono:
-                cb[K.R_II * B + nc] = Ii
-                cb[K.R_IJ * B + nc] = inertia[j]
+                cb[K.O_II + nc] = Ii
+                cb[K.O_IJ + nc] = inertia[j]
             ci[0, nc] = i
             ci[1, nc] = j
             ci[2, nc] = k
