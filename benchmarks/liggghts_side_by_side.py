@@ -9,8 +9,8 @@ For each seed (the fill jitter) it runs
     ``processors 1 * 1`` splits the wedge across its width): settle and drain throughput in particle-steps/s
     from LIGGGHTS' ``Loop time`` lines (steps x atoms / loop time; the drain uses the average atom count of the
     mass log), and the mass-flow rate;
-(b) our engine (``workbench.runner.run_case``) with 1 and 2 numba threads, after ``dem.warmup()`` so the
-    compile time is reported apart: settle and drain particle-steps/s from ``wall_time_split_s`` (settle
+(b) our engine (``workbench.runner.run_case``) with 1 and 2 numba threads, each run in a fresh Python process
+    as every LIGGGHTS run is, after ``dem.warmup()`` so the compile (or numba-cache load) time is reported apart: settle and drain particle-steps/s from ``wall_time_split_s`` (settle
     particle-steps = particles x settle steps: nothing leaves a closed hopper; drain = the rest), and the rate.
 Both engines settle exactly ``--settle-s`` (``settle.ke_per_particle_j = 0``) and drain ``--drain-s``.
 
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import json
 import os
 import platform
 import statistics
@@ -86,6 +87,36 @@ def run_liggghts(case, ranks: int, folder: Path) -> dict:
             "rate_slab_kg_s": lg["mass_flow_rate_slab_kg_s"], "slab_depth_m": lg["slab_depth_m"],
             "case_depth_m": lg["case_depth_m"], "fit_window_s": res["fit_window_s"],
             "wall_time_s": res["wall_time_s"], "version": version, "notes": res["notes"]}
+
+
+def run_ours_fresh(case_args: list, threads: int, folder: Path) -> dict:
+    """:func:`run_ours` in a fresh Python process (as every LIGGGHTS run is one): in one process the 2-thread
+    run after the 1-thread one measured 7-10% slower than on its own. The worker compiles (or loads the numba
+    cache) before the run and reports that time apart. ``case_args`` = [case path, seed, settle_s, drain_s,
+    *overrides] as :func:`_case` takes them."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--one-run", json.dumps(
+        {"case_args": [str(a) for a in case_args[:1]] + list(case_args[1:4]) + [list(case_args[4])],
+         "threads": threads, "folder": str(folder)})]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode != 0:
+        raise RuntimeError(f"our {threads}-thread run failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _one_run(spec: str) -> int:
+    """Worker of :func:`run_ours_fresh`: prints the run's row as one JSON line."""
+    from dem.simulation import warmup
+
+    a = json.loads(spec)
+    path, seed, settle_s, drain_s, extra = a["case_args"]
+    t0 = time.perf_counter()
+    warmup()
+    compile_s = time.perf_counter() - t0
+    row = run_ours(_case(path, int(seed), float(settle_s), float(drain_s), list(extra)), int(a["threads"]),
+                   Path(a["folder"]))
+    row["compile_or_cache_load_s"] = compile_s
+    print(json.dumps(row, default=float))
+    return 0
 
 
 def run_ours(case, threads: int, folder: Path) -> dict:
@@ -202,6 +233,9 @@ def markdown(meta: dict, runs: list[dict], summary: list[dict], rat: list[dict])
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--one-run"]:
+        return _one_run(argv[1])
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--case", default=str(DEFAULT_CASE), help="case file (default: the 10,680-bead 32 mm wedge)")
@@ -264,7 +298,8 @@ def main(argv=None) -> int:
             if not a.skip_ours:
                 for t in threads:
                     print(f"ours seed {seed}, {t} thread(s) ...", file=sys.stderr, flush=True)
-                    row = run_ours(case, t, base / f"ours_s{seed}_t{t}")
+                    row = run_ours_fresh([a.case, seed, settle_s, drain_s, a.overrides], t,
+                                         base / f"ours_s{seed}_t{t}")
                     runs.append(row)
                     print(f"  settle {_m(row['settle_psps'])} M/s, drain {_m(row['drain_psps'])} M/s, "
                           f"rate {row['rate_slab_kg_s']}", file=sys.stderr, flush=True)
