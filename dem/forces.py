@@ -10,6 +10,7 @@ pairs of a thread's chunk into blocks of ``BLOCK`` contacts and runs the vectori
 Parallel scheme: particle i owns its half-list entries (pairs with id_j > id_i) and their history; thread t
 processes a contiguous chunk of i and accumulates forces on i and j into its own buffer ``fbuf[t]``
 (per-thread buffers, summed serially per particle in :func:`walls_reduce_kick`), so there are no races.
+``fbuf[0]``/``tbuf[0]`` are the state's force/torque arrays themselves (zeroed by the first half kick).
 Wall contacts are owner-computes: only particle i is written.
 """
 import math
@@ -456,7 +457,8 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
                       dt, gravity, diag, mesh_force, cdt_cap):
     """Wall contacts, reduction of the per-thread pair buffers, gravity and the second half kick.
 
-    Mutates: ``f``/``tq`` (N, 3) total force [N] / torque [N m]; ``v``/``w`` (second half kick of velocity
+    Mutates: ``f``/``tq`` (N, 3) total force [N] / torque [N m] (the simulation passes ``fbuf[0]``/``tbuf[0]``
+    as these very arrays: the reduction reads and clears them before the totals are written back); ``v``/``w`` (second half kick of velocity
     Verlet); ``fbuf``/``tbuf`` cleared for the alive particles after their sum is taken (a dead particle's rows
     are never written, so the buffers are all zero between steps); wall history ``wh_n`` (N, K, 3) contact normal, ``wh_t`` spring [m], ``wh_r`` rolling torque
     [N m], ``wh_touch`` (N, K) int32 mesh id + 1 of an active slot (0 = free); ``diag`` (T, 6):

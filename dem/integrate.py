@@ -15,7 +15,8 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
                time_s, dt, out):
     """First half kick and drift; records exit-plane crossings and marks particles below ``remove_z`` dead.
 
-    Mutates: ``v``, ``w`` (+ dt/2 F/m, dt/2 T/I), ``x`` (+ dt v), ``exit_time`` (time [s] of the first
+    Mutates: ``v``, ``w`` (+ dt/2 F/m, dt/2 T/I), ``f``, ``tq`` (zeroed after the kick: they are the pair
+    loop's thread-0 force/torque accumulators), ``x`` (+ dt v), ``exit_time`` (time [s] of the first
     downward crossing of z = exit_z), ``alive`` (False below ``remove_z``; compacted out at the next rebuild),
     ``out`` (T, 2): [max squared displacement since the last rebuild [m^2] of
     alive particles, number of particles removed this step].
@@ -35,6 +36,13 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
             w[i, 0] += hI * tq[i, 0]
             w[i, 1] += hI * tq[i, 1]
             w[i, 2] += hI * tq[i, 2]
+            # f and tq are the pair loop's thread-0 accumulators (dem.simulation): zero them for it
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            f[i, 2] = 0.0
+            tq[i, 0] = 0.0
+            tq[i, 1] = 0.0
+            tq[i, 2] = 0.0
             z_old = x[i, 2]
             x[i, 0] += dt * v[i, 0]
             x[i, 1] += dt * v[i, 1]

@@ -91,22 +91,32 @@ def rebuild_prologue(x, alive, box_lo, box_hi, box_len, periodic, wrap_count, lo
 
 
 @njit(**NJIT_PARALLEL)
-def take_rows(src, order, dst):
-    """dst[i] = src[order[i]] for 2-D arrays (rows of a per-particle array; reshape others). Mutates ``dst``."""
-    m = src.shape[1]
+def take_rows_many(srcs, order, dsts):
+    """dsts[k][i] = srcs[k][order[i]] for a tuple of 2-D arrays of one dtype (one parallel region for all of
+    them). Mutates every array of ``dsts``."""
     for i in prange(order.shape[0]):
         o = order[i]
-        for c in range(m):
-            dst[i, c] = src[o, c]
+        for k in range(len(srcs)):
+            src = srcs[k]
+            dst = dsts[k]
+            for c in range(src.shape[1]):
+                dst[i, c] = src[o, c]
 
 
-def permuted(a, order):
-    """A new C-contiguous array ``a[order]`` (along axis 0), gathered by a compiled parallel loop (NumPy's
-    fancy indexing of the ~15 per-particle arrays cost ~1.5 ms per rebuild for 10^4 particles)."""
-    a = np.ascontiguousarray(a)
-    out = np.empty((order.shape[0],) + a.shape[1:], a.dtype)
-    if out.size:
-        take_rows(a.reshape(a.shape[0], -1), order, out.reshape(order.shape[0], -1))
+def permuted_many(arrays, order):
+    """New C-contiguous arrays ``a[order]`` (along axis 0) for every array of the list, gathered by one
+    compiled parallel call per dtype (NumPy's fancy indexing, or one call per array at ~20 us each, cost
+    ~1.5 / 0.4 ms per rebuild for 10^4 particles)."""
+    m = order.shape[0]
+    out = [np.empty((m,) + a.shape[1:], a.dtype) for a in arrays]
+    if m == 0:
+        return out
+    groups = {}
+    for a, o in zip(arrays, out):
+        a = np.ascontiguousarray(a)
+        groups.setdefault(a.dtype.str, []).append((a.reshape(a.shape[0], -1), o.reshape(m, -1)))
+    for pairs in groups.values():
+        take_rows_many(tuple(p[0] for p in pairs), order, tuple(p[1] for p in pairs))
     return out
 
 

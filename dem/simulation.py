@@ -19,7 +19,7 @@ from dem.forces import diag_summary, pair_buffers, pair_forces, pair_forces_scal
 from dem.guards import EnergyGuard
 from dem.integrate import drift_summary, energy_terms, kick_drift
 from dem.materials import MaterialTable
-from dem.neighbors import (MAX_PARTICLES, build_pair_list, cell_sort, cell_strides, permuted, rebuild_prologue,
+from dem.neighbors import (MAX_PARTICLES, build_pair_list, cell_sort, cell_strides, permuted_many, rebuild_prologue,
                            shift_table, transfer_history)
 from dem.state import ParticleState
 from dem.timestep import check_dt, estimate
@@ -445,14 +445,16 @@ class Simulation:
             old_ht, old_hr = self.hist_t, self.hist_r
         # reorder (and compact) everything per particle in cell order at every rebuild: the half list's rule
         # j > i is then a half stencil (dem.neighbors), and memory order follows space (0.1 ms for 10^4)
-        s.permute(order)
-        wrap = permuted(wrap, order)
-        self.wh_n, self.wh_touch = permuted(self.wh_n, order), permuted(self.wh_touch, order)
         # springs / rolling torques the model never keeps stay all zero (only zeros are written): no reorder
-        if self.history:
-            self.wh_t = permuted(self.wh_t, order)
-        if self._roll_i == C.ROLL_EPSD:
-            self.wh_r = permuted(self.wh_r, order)
+        names = list(s.PER_PARTICLE)
+        mine = ["wh_n", "wh_touch"] + (["wh_t"] if self.history else []) + (["wh_r"] if self._roll_i == C.ROLL_EPSD
+                                                                           else [])
+        new = permuted_many([getattr(s, nm) for nm in names] + [getattr(self, nm) for nm in mine] + [wrap], order)
+        for nm, a in zip(names, new):
+            setattr(s, nm, a)
+        for nm, a in zip(mine, new[len(names):]):
+            setattr(self, nm, a)
+        wrap = new[-1]
         self._logged = np.zeros(s.n, bool)
         n = s.n
         while True:
@@ -513,6 +515,15 @@ class Simulation:
             self._pair_scratch = pair_buffers(T)
             self._wall_diag = np.zeros((T, 7))
             self._kd_out = np.zeros((T, 2))
+        # thread 0's force/torque buffer is the state's force/torque array itself (kick_drift zeroes it after the
+        # first half kick, the pair loop accumulates into it, walls_reduce_kick writes the totals back): one
+        # (N, 3) stream less per step than a separate buffer (the state arrays were just reordered: re-point)
+        for buf, name in ((self.fbuf, "force_n"), (self.tbuf, "torque_n_m")):
+            view = buf[0, :n]
+            cur = getattr(s, name)
+            if cur is not view:
+                view[:] = cur
+                setattr(s, name, view)
         if self._mesh_force is None or self._mesh_force.shape[0] != T:
             self._mesh_force = np.zeros((T, max(len(self.walls.meshes), 1), 3))
         if numba.get_num_threads() != T:

@@ -78,10 +78,10 @@ class ParticleState:
 
     def permute(self, order: np.ndarray) -> None:
         """Reorder every per-particle array by ``order`` (new[i] = old[order[i]]); mutates all arrays."""
-        from dem.neighbors import permuted
+        from dem.neighbors import permuted_many
 
-        for name in self.PER_PARTICLE:
-            setattr(self, name, permuted(getattr(self, name), order))
+        for name, a in zip(self.PER_PARTICLE, permuted_many([getattr(self, n) for n in self.PER_PARTICLE], order)):
+            setattr(self, name, a)
 
     def kinetic_energy_j(self) -> float:
         """Translational + rotational kinetic energy [J]."""
