@@ -427,8 +427,10 @@ def pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count
 
 
 def pair_buffers(threads):
-    """Per-thread scratch of :func:`pair_forces`: (cbuf (T, NROWS * BLOCK), cibuf (T, 3, BLOCK))."""
-    return np.zeros((threads, NROWS * BLOCK)), np.zeros((threads, 3, BLOCK), np.uint64)
+    """Per-thread scratch of :func:`pair_forces`: (cbuf (T, NROWS * BLOCK + 16), cibuf (T, 3, BLOCK + 16)). The 16
+    spare doubles per thread keep the threads' buffers on separate cache lines (the first and last rows are
+    written per contact; a shared line would bounce between the cores)."""
+    return np.zeros((threads, NROWS * BLOCK + 16)), np.zeros((threads, 3, BLOCK + 16), np.uint64)
 
 
 @njit(**NJIT)
@@ -478,10 +480,9 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
         behind_i = -1.0
         e_el = 0.0
         used = np.zeros(kslots, np.bool_)
-        for mm in range(mesh_force.shape[1]):
-            mesh_force[t, mm, 0] = 0.0
-            mesh_force[t, mm, 1] = 0.0
-            mesh_force[t, mm, 2] = 0.0
+        # the thread's mesh loads summed in a private array, copied out once: mesh_force[t] rows of different
+        # threads share a cache line, and writing them per contact made the line bounce between the cores
+        mf = np.zeros((mesh_force.shape[1], 3))
         for i in range(np.uint64(bounds[t]), np.uint64(bounds[t + 1])):  # unsigned: no wraparound code
             if not alive[i]:
                 continue
@@ -589,9 +590,9 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
                     F0 += f0
                     F1 += f1
                     F2 += f2
-                    mesh_force[t, mesh, 0] -= f0
-                    mesh_force[t, mesh, 1] -= f1
-                    mesh_force[t, mesh, 2] -= f2
+                    mf[mesh, 0] -= f0
+                    mf[mesh, 1] -= f1
+                    mf[mesh, 2] -= f2
                     T0 += ri * (n1 * f2 - n2 * f1) + m0
                     T1 += ri * (n2 * f0 - n0 * f2) + m1
                     T2 += ri * (n0 * f1 - n1 * f0) + m2
@@ -623,6 +624,10 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
                 vmax2 = sp2
                 if not (sp2 == sp2):
                     vmax2 = np.inf
+        for mm in range(mesh_force.shape[1]):
+            mesh_force[t, mm, 0] = mf[mm, 0]
+            mesh_force[t, mm, 1] = mf[mm, 1]
+            mesh_force[t, mm, 2] = mf[mm, 2]
         diag[t, 0] = worst
         diag[t, 1] = worst_i
         diag[t, 2] = nwc
