@@ -307,6 +307,47 @@ def _gather_stored(hist, i, k, touching, cb, at):
 
 
 @njit(**NJIT)
+def _fill_block(nc, cb, ci, v, w, radius, mass, inertia, mat, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab,
+                rolling, uniform, mono):
+    """Second gather pass, over the ``nc`` touching contacts of a block only (the scan wrote their distance
+    vectors, springs and (i, j, k) into ``cb``/``ci``): relative velocities, r_i w_i + r_j w_j, relative spins,
+    and, unless every sphere is identical / of one material, radii, masses, inertias and the pair constants.
+    Entries that do not touch (30-40% of a dense bed's list, nearly all of a falling one) never pay for these
+    loads and stores. Mutates ``cb``."""
+    for c in range(np.uint64(nc)):
+        i = ci[0, c]
+        j = ci[1, c]
+        ri = radius[i]
+        rj = radius[j]
+        cb[K.O_DV0 + c] = v[i, 0] - v[j, 0]
+        cb[K.O_DV1 + c] = v[i, 1] - v[j, 1]
+        cb[K.O_DV2 + c] = v[i, 2] - v[j, 2]
+        wi0 = w[i, 0]
+        wi1 = w[i, 1]
+        wi2 = w[i, 2]
+        wj0 = w[j, 0]
+        wj1 = w[j, 1]
+        wj2 = w[j, 2]
+        cb[K.O_A0 + c] = ri * wi0 + rj * wj0
+        cb[K.O_A1 + c] = ri * wi1 + rj * wj1
+        cb[K.O_A2 + c] = ri * wi2 + rj * wj2
+        if rolling != 0:
+            cb[K.O_WR0 + c] = wi0 - wj0
+            cb[K.O_WR1 + c] = wi1 - wj1
+            cb[K.O_WR2 + c] = wi2 - wj2
+        if not mono:
+            cb[K.O_RI + c] = ri
+            cb[K.O_RJ + c] = rj
+            cb[K.O_MI + c] = mass[i]
+            cb[K.O_MJ + c] = mass[j]
+            if rolling == ROLL_CDT:
+                cb[K.O_II + c] = inertia[i]
+                cb[K.O_IJ + c] = inertia[j]
+        if uniform < 0:  # mixed materials: the pair's constants per contact (else filled once per chunk)
+            _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, mat[i], mat[j])
+
+
+@njit(**NJIT)
 def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_count, shift, hist_t, hist_r,
                 E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, model, rolling, history, v_char, dt, fbuf, tbuf,
                 diag, cdt_cap, uniform, mono, cb, ci):
@@ -316,7 +357,8 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
     entry is written to the next slot, which advances only when it touches: ~30% of the entries do not, at
     random, and mispredicted branches cost more than the stores), zeroes the springs of entries that do not
     touch, and runs
-    :func:`_pair_block` every BLOCK contacts. Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``,
+    :func:`_fill_block` (the rest of the touching contacts' inputs) and :func:`_pair_block` every BLOCK contacts.
+    Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``,
     ``diag[t]``, ``cb``, ``ci``."""
     B = BLOCK
     acc = np.zeros(4)
@@ -340,15 +382,6 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
         xi1 = x[i, 1]
         xi2 = x[i, 2]
         ri = radius[i]
-        mi = mass[i]
-        Ii = inertia[i]
-        a = mat[i] if uniform < 0 else 0
-        vi0 = v[i, 0]
-        vi1 = v[i, 1]
-        vi2 = v[i, 2]
-        wi0 = w[i, 0]
-        wi1 = w[i, 1]
-        wi2 = w[i, 2]
         for k in range(nl_count[i]):
             e = nl[i, k]
             j = np.uint64(e) >> np.uint64(ENTRY_SHIFT)
@@ -365,42 +398,22 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
                 _gather_stored(hist_t, i, k, touching, cb, K.O_S0 + nc)
             if rolling == ROLL_EPSD:
                 _gather_stored(hist_r, i, k, touching, cb, K.O_Q0 + nc)
-            b = mat[j] if uniform < 0 else 0
             cb[K.O_D0 + nc] = d0
             cb[K.O_D1 + nc] = d1
             cb[K.O_D2 + nc] = d2
-            if not mono:
-                cb[K.O_RI + nc] = ri
-                cb[K.O_RJ + nc] = rj
-                cb[K.O_MI + nc] = mi
-                cb[K.O_MJ + nc] = mass[j]
-            cb[K.O_DV0 + nc] = vi0 - v[j, 0]
-            cb[K.O_DV1 + nc] = vi1 - v[j, 1]
-            cb[K.O_DV2 + nc] = vi2 - v[j, 2]
-            wj0 = w[j, 0]
-            wj1 = w[j, 1]
-            wj2 = w[j, 2]
-            cb[K.O_A0 + nc] = ri * wi0 + rj * wj0
-            cb[K.O_A1 + nc] = ri * wi1 + rj * wj1
-            cb[K.O_A2 + nc] = ri * wi2 + rj * wj2
-            if uniform < 0:  # mixed materials: the pair's constants per contact (else filled once, above)
-                _pair_constants(cb, nc, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab, a, b)
-            if rolling != 0:
-                cb[K.O_WR0 + nc] = wi0 - wj0
-                cb[K.O_WR1 + nc] = wi1 - wj1
-                cb[K.O_WR2 + nc] = wi2 - wj2
-            if rolling == ROLL_CDT and not mono:
-                cb[K.O_II + nc] = Ii
-                cb[K.O_IJ + nc] = inertia[j]
             ci[0, nc] = i
             ci[1, nc] = j
             ci[2, nc] = k
             nc += np.uint64(touching)
             if nc == np.uint64(B):
+                _fill_block(nc, cb, ci, v, w, radius, mass, inertia, mat, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab,
+                            mur_tab, rolling, uniform, mono)
                 _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap,
                             acc)
                 nc = np.uint64(0)
     if nc > 0:
+        _fill_block(nc, cb, ci, v, w, radius, mass, inertia, mat, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab,
+                    rolling, uniform, mono)
         _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap, acc)
     diag[t, 0] = acc[0]
     diag[t, 1] = acc[1]
