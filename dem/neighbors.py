@@ -16,7 +16,6 @@ from numba import njit, prange
 
 from dem.config import NJIT, NJIT_PARALLEL
 
-CODE_NONE = 13
 ENTRY_SHIFT = 5  # a list entry is (j << ENTRY_SHIFT) | image code (codes 0..26 < 32)
 CODE_MASK = 31
 MAX_PARTICLES = 1 << (31 - ENTRY_SHIFT)  # j must fit the int32 entry

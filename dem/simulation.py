@@ -444,8 +444,8 @@ class Simulation:
             old_nl, old_count = self.nl, self.nl_count
             old_ht, old_hr = self.hist_t, self.hist_r
         # reorder (and compact) everything per particle in cell order at every rebuild: the half list's rule
-        # j > i is then a half stencil (dem.neighbors), and memory order follows space (0.1 ms for 10^4)
-        # springs / rolling torques the model never keeps stay all zero (only zeros are written): no reorder
+        # j > i is then a half stencil (dem.neighbors), and memory order follows space (~0.5 ms for 10^4 on
+        # one thread); wall springs / rolling torques the model never keeps stay all zero: no reorder
         names = list(s.PER_PARTICLE)
         mine = ["wh_n", "wh_touch"] + (["wh_t"] if self.history else []) + (["wh_r"] if self._roll_i == C.ROLL_EPSD
                                                                            else [])
