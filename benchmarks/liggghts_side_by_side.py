@@ -10,7 +10,8 @@ For each seed (the fill jitter) it runs
     from LIGGGHTS' ``Loop time`` lines (steps x atoms / loop time; the drain uses the average atom count of the
     mass log), and the mass-flow rate;
 (b) our engine (``workbench.runner.run_case``) with 1 and 2 numba threads, each run in a fresh Python process
-    as every LIGGGHTS run is, after ``dem.warmup()`` so the compile (or numba-cache load) time is reported apart: settle and drain particle-steps/s from ``wall_time_split_s`` (settle
+    as every LIGGGHTS run is, after ``dem.warmup()`` so the compile (or numba-cache load) time is reported
+    apart: settle and drain particle-steps/s from ``wall_time_split_s`` (settle
     particle-steps = particles x settle steps: nothing leaves a closed hopper; drain = the rest), and the rate.
 Both engines settle exactly ``--settle-s`` (``settle.ke_per_particle_j = 0``) and drain ``--drain-s``.
 
@@ -89,14 +90,13 @@ def run_liggghts(case, ranks: int, folder: Path) -> dict:
             "wall_time_s": res["wall_time_s"], "version": version, "notes": res["notes"]}
 
 
-def run_ours_fresh(case_args: list, threads: int, folder: Path) -> dict:
-    """:func:`run_ours` in a fresh Python process (as every LIGGGHTS run is one): in one process the 2-thread
-    run after the 1-thread one measured 7-10% slower than on its own. The worker compiles (or loads the numba
-    cache) before the run and reports that time apart. ``case_args`` = [case path, seed, settle_s, drain_s,
-    *overrides] as :func:`_case` takes them."""
+def run_ours_fresh(path, seed: int, settle_s: float, drain_s: float, extra: list[str], threads: int,
+                   folder: Path) -> dict:
+    """:func:`run_ours` of ``_case(path, seed, settle_s, drain_s, extra)`` in a fresh Python process (as every
+    LIGGGHTS run is one): in one process the 2-thread run after the 1-thread one measured 7-10% slower than on
+    its own. The worker compiles (or loads the numba cache) before the run and reports that time apart."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--one-run", json.dumps(
-        {"case_args": [str(a) for a in case_args[:1]] + list(case_args[1:4]) + [list(case_args[4])],
-         "threads": threads, "folder": str(folder)})]
+        {"case_args": [str(path), seed, settle_s, drain_s, list(extra)], "threads": threads, "folder": str(folder)})]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
         raise RuntimeError(f"our {threads}-thread run failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
@@ -298,8 +298,7 @@ def main(argv=None) -> int:
             if not a.skip_ours:
                 for t in threads:
                     print(f"ours seed {seed}, {t} thread(s) ...", file=sys.stderr, flush=True)
-                    row = run_ours_fresh([a.case, seed, settle_s, drain_s, a.overrides], t,
-                                         base / f"ours_s{seed}_t{t}")
+                    row = run_ours_fresh(a.case, seed, settle_s, drain_s, a.overrides, t, base / f"ours_s{seed}_t{t}")
                     runs.append(row)
                     print(f"  settle {_m(row['settle_psps'])} M/s, drain {_m(row['drain_psps'])} M/s, "
                           f"rate {row['rate_slab_kg_s']}", file=sys.stderr, flush=True)

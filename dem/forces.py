@@ -473,10 +473,11 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
     """Wall contacts, reduction of the per-thread pair buffers, gravity and the second half kick.
 
     Mutates: ``f``/``tq`` (N, 3) total force [N] / torque [N m] (the simulation passes ``fbuf[0]``/``tbuf[0]``
-    as these very arrays: the reduction reads and clears them before the totals are written back); ``v``/``w`` (second half kick of velocity
-    Verlet); ``fbuf``/``tbuf`` cleared for the alive particles after their sum is taken (a dead particle's rows
-    are never written, so the buffers are all zero between steps); wall history ``wh_n`` (N, K, 3) contact normal, ``wh_t`` spring [m], ``wh_r`` rolling torque
-    [N m], ``wh_touch`` (N, K) int32 mesh id + 1 of an active slot (0 = free); ``diag`` (T, 6):
+    as these very arrays: the reduction reads and clears them before the totals are written back); ``v``/``w``
+    (second half kick of velocity Verlet); ``fbuf``/``tbuf`` cleared for the alive particles after their sum is
+    taken (a dead particle's rows are never written, so the buffers are all zero between steps); wall history
+    ``wh_n`` (N, K, 3) contact normal, ``wh_t`` spring [m], ``wh_r`` rolling torque [N m], ``wh_touch`` (N, K)
+    int32 mesh id + 1 of an active slot (0 = free); ``diag`` (T, 7):
     [max wall overlap / radius, its particle index, wall contacts, max speed^2, particles behind a one-sided
     wall, the index of one, elastic energy of the wall contacts' normal springs [J]]; ``mesh_force`` (T, M, 3)
     per-thread force the particles exert on each mesh [N] (summed by the caller: wall load, load cells).

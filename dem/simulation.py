@@ -121,7 +121,8 @@ class Simulation:
             raise DEMInputError(f"particle material index {int(state.material.max())} is out of range: allowed 0..{materials.n - 1}")
         for m in meshes:
             require(0 <= m.material < materials.n, f"mesh '{m.name}' material", m.material, f"0..{materials.n - 1}")
-        require(state.n < MAX_PARTICLES, "number of particles", state.n, f"< {MAX_PARTICLES} (the packed list entries)")
+        require(state.n < MAX_PARTICLES, "number of particles", state.n,
+                f"< {MAX_PARTICLES} (the packed list entries)")
         self.walls = WallSet(list(meshes))
         self.gravity = np.asarray(gravity_m_s2, dtype=np.float64).reshape(3)
         require(np.all(np.isfinite(self.gravity)), "gravity_m_s2", tuple(self.gravity), "finite")
@@ -423,8 +424,7 @@ class Simulation:
         # particles beyond the open faces leave; periodic axes wrap; the alive particles' bounding box
         wrap = np.empty((s.n, 3), np.int64)
         lo_hi = np.empty((2, 3))
-        n_alive, killed = rebuild_prologue(s.position_m, s.alive, box.lo, box.hi, box.length, self._periodic, wrap,
-                                           lo_hi)
+        _, killed = rebuild_prologue(s.position_m, s.alive, box.lo, box.hi, box.length, self._periodic, wrap, lo_hi)
         if killed:
             self._harvest_dead()
         alive = s.alive
@@ -489,7 +489,7 @@ class Simulation:
                 transfer_history(order, wrap, self.nl, self.nl_count, old_nl, old_count, old_hr, self.hist_r)
         self._build_wall_list()
         # one particle material: the pair kernel writes the pair constants once instead of per contact
-        m = s.material[s.alive]
+        m = s.material  # compact: every particle is alive here
         self._uniform_material = int(m[0]) if len(m) and m.min() == m.max() else -1
         # identical spheres (the thesis' 7 mm beads): the pair kernel writes radius, mass and inertia once
         self._mono = bool(n and np.ptp(s.radius_m) == 0.0 and np.ptp(s.mass_kg) == 0.0
