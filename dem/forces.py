@@ -25,7 +25,7 @@ from dem.contact import (BLOCK, MODEL_HERTZ, NROWS, ROLL_CDT, ROLL_EPSD, cdt_blo
                          hooke_coefficients, sjkr_block, sjkr_pair, sjkr_wall, tangential_history,
                          tangential_history_block)
 from dem.integrate import kick_drift_one
-from dem.neighbors import CODE_MASK, ENTRY_SHIFT
+from dem.neighbors import CODE_MASK, ENTRY_MASK, ENTRY_SHIFT, STORED_BIT
 from dem.walls import behind_face, closest_point_on_triangle, feature_is_covered, feature_is_owned
 
 
@@ -77,7 +77,8 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, n
 
     Mutates: ``fbuf`` (T, N, 3) and ``tbuf`` (T, N, 3) per-thread force/torque accumulators (must be zero on
     entry), ``hist_t``/``hist_r`` (N, cap, 3) tangential spring [m] / rolling torque [N m] per list entry
-    (zeroed when a contact opens), ``diag`` (T, 5): [max overlap / min radius, index i of that pair,
+    (zeroed when a contact opens), the stored-springs flag of the entries of ``nl`` (set while the pair
+    touches, :data:`dem.neighbors.STORED_BIT`), ``diag`` (T, 5): [max overlap / min radius, index i of that pair,
     number of contacts, elastic energy of the normal springs [J] (Hertz 2/5 F_n delta, Hooke 1/2 F_n delta),
     cohesive potential energy [J] (<= 0)]. ``kc_tab`` (M, M) SJKR cohesion energy density [J/m^3]: the
     cohesion law runs only when some entry is > 0. ``cdt_cap`` scales the CDT anti-reversal cap (1; inf =
@@ -107,7 +108,7 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, n
             ti2 = 0.0
             for k in range(nl_count[i]):
                 e = nl[i, k]
-                j = e >> ENTRY_SHIFT
+                j = (e & ENTRY_MASK) >> ENTRY_SHIFT
                 c = e & CODE_MASK
                 d0 = x[j, 0] + shift[c, 0] - xi0
                 d1 = x[j, 1] + shift[c, 1] - xi1
@@ -116,15 +117,14 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, n
                 rs = ri + rj
                 dist2 = d0 * d0 + d1 * d1 + d2 * d2
                 if dist2 >= rs * rs or not alive[j]:
-                    if history and (hist_t[i, k, 0] != 0.0 or hist_t[i, k, 1] != 0.0 or hist_t[i, k, 2] != 0.0):
-                        hist_t[i, k, 0] = 0.0
-                        hist_t[i, k, 1] = 0.0
-                        hist_t[i, k, 2] = 0.0
-                    if rolling == ROLL_EPSD:
-                        hist_r[i, k, 0] = 0.0
-                        hist_r[i, k, 1] = 0.0
-                        hist_r[i, k, 2] = 0.0
+                    if e < 0:  # it separated: its springs start from zero (dem.neighbors: STORED_BIT)
+                        nl[i, k] = e ^ STORED_BIT
+                        for h in range(3):
+                            hist_t[i, k, h] = 0.0
+                            hist_r[i, k, h] = 0.0
                     continue
+                if e >= 0 and (history or rolling == ROLL_EPSD):
+                    nl[i, k] = e ^ STORED_BIT  # it touches: its springs are written below
                 dist = math.sqrt(dist2)
                 inv = 1.0 / dist
                 n0 = d0 * inv
@@ -307,35 +307,26 @@ def _pair_constants(cb, c, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab
 
 
 @njit(**NJIT)
-def _gather_stored(hist, i, k, touching, cb, at):
-    """Copy stored vector (i, k) of ``hist`` into rows at, at + BLOCK, at + 2 BLOCK of ``cb`` (``at`` unsigned,
-    see dem.contact's O_ offsets); zero it in
-    ``hist`` when the pair is not touching. The one branch (bitwise-combined condition) is taken only in the
-    step a contact opens (entries that do not touch are zero already), so it predicts well and saves three
-    stores per entry. Mutates ``hist[i, k]`` and ``cb``."""
-    h0 = hist[i, k, 0]
-    h1 = hist[i, k, 1]
-    h2 = hist[i, k, 2]
-    cb[at] = h0
-    cb[at + np.uint64(BLOCK)] = h1
-    cb[at + np.uint64(2 * BLOCK)] = h2
-    if ((h0 != 0.0) | (h1 != 0.0) | (h2 != 0.0)) & (touching == 0):
-        hist[i, k, 0] = 0.0
-        hist[i, k, 1] = 0.0
-        hist[i, k, 2] = 0.0
-
-
-@njit(**NJIT)
 def _fill_block(nc, cb, ci, v, w, radius, mass, inertia, mat, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab,
-                kc_tab, rolling, uniform, mono):
+                kc_tab, rolling, uniform, mono, history, hist_t, hist_r):
     """Second gather pass, over the ``nc`` touching contacts of a block only (the scan wrote their distance
-    vectors, springs and (i, j, k) into ``cb``/``ci``): relative velocities, r_i w_i + r_j w_j, relative spins,
-    and, unless every sphere is identical / of one material, radii, masses, inertias and the pair constants.
-    Entries that do not touch (30-40% of a dense bed's list, nearly all of a falling one) never pay for these
-    loads and stores. Mutates ``cb``."""
+    vectors and (i, j, k) into ``cb``/``ci``): stored springs, relative velocities, r_i w_i + r_j w_j, relative
+    spins, and, unless every sphere is identical / of one material, radii, masses, inertias and the pair
+    constants. Entries that do not touch (30-40% of a dense bed's list, nearly all of a falling one) never pay
+    for these loads and stores. Mutates ``cb``."""
     for c in range(np.uint64(nc)):
         i = ci[0, c]
         j = ci[1, c]
+        if history:  # zero unless the pair touched before (the flag's invariant, dem.neighbors.STORED_BIT)
+            k = ci[2, c]
+            cb[K.O_S0 + c] = hist_t[i, k, 0]
+            cb[K.O_S1 + c] = hist_t[i, k, 1]
+            cb[K.O_S2 + c] = hist_t[i, k, 2]
+        if rolling == ROLL_EPSD:
+            k = ci[2, c]
+            cb[K.O_Q0 + c] = hist_r[i, k, 0]
+            cb[K.O_Q1 + c] = hist_r[i, k, 1]
+            cb[K.O_Q2 + c] = hist_r[i, k, 2]
         ri = radius[i]
         rj = radius[j]
         cb[K.O_DV0 + c] = v[i, 0] - v[j, 0]
@@ -374,12 +365,13 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
     are unsigned (np.uint64): numba wraps negative signed indices, a compare and select on each of the ~25 array
     accesses per entry that LLVM cannot prove away (-7% for the kernel). Scans the list branch-free (every
     entry is written to the next slot, which advances only when it touches: ~30% of the entries do not, at
-    random, and mispredicted branches cost more than the stores), zeroes the springs of entries that do not
+    random, and mispredicted branches cost more than the stores), zeroes the springs of pairs that separate
     touch, and runs
     :func:`_fill_block` (the rest of the touching contacts' inputs) and :func:`_pair_block` every BLOCK contacts.
     Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``,
     ``diag[t]``, ``cb``, ``ci``."""
     B = BLOCK
+    tracked = history or rolling == ROLL_EPSD  # the model keeps springs per entry
     acc = np.zeros(5)
     acc[1] = -1.0
     kc_uniform = kc_tab[uniform, uniform] if uniform >= 0 else -1.0  # (the row R_KC is not kept across blocks)
@@ -404,20 +396,31 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
         ri = radius[i]
         for k in range(nl_count[i]):
             e = nl[i, k]
-            j = np.uint64(e) >> np.uint64(ENTRY_SHIFT)
-            cc = np.uint64(e) & np.uint64(CODE_MASK)
+            ue = np.uint64(e) & np.uint64(ENTRY_MASK)
+            j = ue >> np.uint64(ENTRY_SHIFT)
+            cc = ue & np.uint64(CODE_MASK)
             d0 = x[j, 0] + shift[cc, 0] - xi0
             d1 = x[j, 1] + shift[cc, 1] - xi1
             d2 = x[j, 2] + shift[cc, 2] - xi2
             rj = radius[j]
             rs = ri + rj
             touching = (d0 * d0 + d1 * d1 + d2 * d2 < rs * rs) & alive[j]
-            # branch-free: every entry is gathered (slot nc is reused unless touching); a stored spring that is
-            # not touching is zeroed here, a touching one is overwritten with its update by the scatter
-            if history:
-                _gather_stored(hist_t, i, k, touching, cb, K.O_S0 + nc)
-            if rolling == ROLL_EPSD:
-                _gather_stored(hist_r, i, k, touching, cb, K.O_Q0 + nc)
+            # the stored-springs flag (dem.neighbors.STORED_BIT) follows touching; the branch is taken only in
+            # the step a contact opens or closes, so it predicts well. A separating pair's springs are zeroed
+            # here; a touching pair's are read by _fill_block and written by the scatter, so the springs of the
+            # entries that do not touch (nearly all of a falling system's) are never loaded
+            if tracked and (e < 0) != touching:
+                nl[i, k] = e ^ STORED_BIT
+                if e < 0:
+                    if history:
+                        hist_t[i, k, 0] = 0.0
+                        hist_t[i, k, 1] = 0.0
+                        hist_t[i, k, 2] = 0.0
+                    if rolling == ROLL_EPSD:
+                        hist_r[i, k, 0] = 0.0
+                        hist_r[i, k, 1] = 0.0
+                        hist_r[i, k, 2] = 0.0
+            # branch-free otherwise: every entry is written to slot nc, which advances only when it touches
             cb[K.O_D0 + nc] = d0
             cb[K.O_D1 + nc] = d1
             cb[K.O_D2 + nc] = d2
@@ -427,13 +430,13 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
             nc += np.uint64(touching)
             if nc == np.uint64(B):
                 _fill_block(nc, cb, ci, v, w, radius, mass, inertia, mat, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab,
-                            mur_tab, kc_tab, rolling, uniform, mono)
+                            mur_tab, kc_tab, rolling, uniform, mono, history, hist_t, hist_r)
                 _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap,
                             acc, cohesion, kc_uniform)
                 nc = np.uint64(0)
     if nc > 0:
         _fill_block(nc, cb, ci, v, w, radius, mass, inertia, mat, E_tab, G_tab, dn_tab, dt_tab, hd_tab, mu_tab, mur_tab,
-                    kc_tab, rolling, uniform, mono)
+                    kc_tab, rolling, uniform, mono, history, hist_t, hist_r)
         _pair_block(t, nc, cb, ci, fbuf, tbuf, hist_t, hist_r, model, rolling, history, v_char, dt, cdt_cap, acc,
                     cohesion, kc_uniform)
     diag[t, 0] = acc[0]

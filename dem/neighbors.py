@@ -8,6 +8,13 @@ the partner's position is ``x[j] + shift[c]`` with ``shift[c] = (sx Lx, sy Ly, s
 valid between rebuilds and non-periodic axes never pay for wrapping. With fewer than three cells along a
 periodic axis the stencil visits the same cell with different images, which is exactly the set of images
 that can be within the cut-off (box length >= cut-off is required).
+
+Bit 31 of an entry (its sign, :data:`STORED_BIT`) marks an entry whose stored springs (tangential spring,
+EPSD rolling torque) may be non-zero: the pair loop sets it when the pair touches and clears it (zeroing the
+springs) when the pair separates, and :func:`transfer_history` sets it on new entries that receive a non-zero
+history. An entry without it has all-zero springs, so the pair loop reads the springs of touching entries
+only (nearly all entries of a loose or falling system do not touch). Decode entries with
+:func:`entry_partner` / ``e & CODE_MASK``; compare entries with :data:`ENTRY_MASK` applied.
 """
 import math
 
@@ -18,7 +25,20 @@ from dem.config import NJIT, NJIT_PARALLEL
 
 ENTRY_SHIFT = 5  # a list entry is (j << ENTRY_SHIFT) | image code (codes 0..26 < 32)
 CODE_MASK = 31
-MAX_PARTICLES = 1 << (31 - ENTRY_SHIFT)  # j must fit the int32 entry
+MAX_PARTICLES = 1 << (31 - ENTRY_SHIFT)  # j must fit the int32 entry (bits 5..30)
+ENTRY_MASK = 0x7FFFFFFF  # partner and image code of an entry, without its stored-springs flag
+STORED_BIT = -(1 << 31)  # bit 31 of the int32 entry: its springs may be non-zero (``e < 0``; ``e ^ STORED_BIT`` flips)
+
+
+@njit(**NJIT, inline="always")
+def entry_partner(e):
+    """The partner index j of a packed list entry ``e`` (int32, with or without its stored-springs flag)."""
+    return (np.int64(e) & ENTRY_MASK) >> ENTRY_SHIFT
+
+
+def entry_partners(entries):
+    """NumPy twin of :func:`entry_partner` for an array of entries (tests, diagnostics)."""
+    return (np.asarray(entries).astype(np.int64) & ENTRY_MASK) >> ENTRY_SHIFT
 
 
 def shift_table(box_len, periodic):
@@ -296,7 +316,9 @@ def transfer_history(order, wrap_new, nl, nl_count, old_nl, old_count, old_hist,
     periods subtracted from each particle at this rebuild (new order). An old entry with image shift S matches
     the new entry with S + (wrap_j - wrap_i). A pair whose two particles swapped order is found in the
     partner's old row with the mirrored image, and its stored vector changes sign (the spring of j relative to
-    i is minus that of i relative to j; likewise the rolling torque). Mutates ``new_hist`` (N, cap, H)."""
+    i is minus that of i relative to j; likewise the rolling torque). Mutates ``new_hist`` (N, cap, H) and
+    sets the stored-springs flag (:data:`STORED_BIT`) of the entries of ``nl`` that receive a non-zero
+    vector (old entries without the flag hold zeros and are not read)."""
     n = nl.shape[0]
     hdim = new_hist.shape[2]
     for i in prange(n):
@@ -305,7 +327,7 @@ def transfer_history(order, wrap_new, nl, nl_count, old_nl, old_count, old_hist,
             for h in range(hdim):
                 new_hist[i, k, h] = 0.0
             e = nl[i, k]
-            j = e >> ENTRY_SHIFT
+            j = entry_partner(e)
             c = e & CODE_MASK
             oj = order[j]
             sx = c // 9 - 1 - (wrap_new[j, 0] - wrap_new[i, 0])
@@ -326,12 +348,32 @@ def transfer_history(order, wrap_new, nl, nl_count, old_nl, old_count, old_hist,
             cnt = old_count[row]
             # the same slot first: most particles keep their order and the stencil visits cells in the same
             # order, so most entries keep their slot
-            if k < cnt and old_nl[row, k] == target:
+            m = -1
+            if k < cnt and (old_nl[row, k] & ENTRY_MASK) == target:
+                m = k
+            else:
+                for q in range(cnt):
+                    if (old_nl[row, q] & ENTRY_MASK) == target:
+                        m = q
+                        break
+            # only a flagged old entry can hold non-zero springs (the flag is set with them)
+            if m >= 0 and old_nl[row, m] < 0:
+                nz = False
                 for h in range(hdim):
-                    new_hist[i, k, h] = sign * old_hist[row, k, h]
-                continue
-            for m in range(cnt):
-                if old_nl[row, m] == target:
-                    for h in range(hdim):
-                        new_hist[i, k, h] = sign * old_hist[row, m, h]
-                    break
+                    val = sign * old_hist[row, m, h]
+                    new_hist[i, k, h] = val
+                    nz |= val != 0.0
+                if nz and nl[i, k] >= 0:
+                    nl[i, k] = nl[i, k] ^ STORED_BIT
+
+
+@njit(**NJIT_PARALLEL)
+def mark_stored(nl, nl_count, hist_t, hist_r):
+    """Set the stored-springs flag (:data:`STORED_BIT`) of every entry whose ``hist_t`` or ``hist_r`` vector is
+    non-zero, for histories written by something other than the pair loop and :func:`transfer_history` (the
+    sector's history lookup, dem.sector). Mutates ``nl``."""
+    for i in prange(nl_count.shape[0]):
+        for k in range(nl_count[i]):
+            if nl[i, k] >= 0 and (hist_t[i, k, 0] != 0.0 or hist_t[i, k, 1] != 0.0 or hist_t[i, k, 2] != 0.0
+                                  or hist_r[i, k, 0] != 0.0 or hist_r[i, k, 1] != 0.0 or hist_r[i, k, 2] != 0.0):
+                nl[i, k] = nl[i, k] ^ STORED_BIT

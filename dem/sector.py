@@ -43,7 +43,7 @@ from dem.config import NJIT, NJIT_PARALLEL
 from dem.contact import ROLL_EPSD
 from dem.forces import pair_forces, pair_forces_scalar, take_rows
 from dem.errors import require
-from dem.neighbors import ENTRY_SHIFT
+from dem.neighbors import ENTRY_SHIFT, entry_partner, mark_stored
 
 NO_SHIFT_CODE = 13  # image code of the zero translation (dem.neighbors.shift_table)
 
@@ -321,7 +321,7 @@ def _table_pass(fill, old_nl, old_count, old_ht, old_hr, old_snl, old_scount, ol
             cnt = old_count[i] if which == 0 else old_scount[i]
             for e_k in range(cnt):
                 if which == 0:
-                    b = old_nl[i, e_k] >> ENTRY_SHIFT
+                    b = entry_partner(old_nl[i, e_k])
                     k_old = 0
                     if wk[i] == 0 and wk[b] == 0:
                         continue
@@ -332,7 +332,7 @@ def _table_pass(fill, old_nl, old_count, old_ht, old_hr, old_snl, old_scount, ol
                     g1 = old_hr[i, e_k, 1]
                     g2 = old_hr[i, e_k, 2]
                 else:
-                    q = (old_snl[i, e_k] >> ENTRY_SHIFT) - n_old
+                    q = entry_partner(old_snl[i, e_k]) - n_old
                     b = old_gsrc[q]
                     k_old = old_gk[q]
                     h0 = old_sht[i, e_k, 0]
@@ -428,12 +428,12 @@ def history_lookup(keys, vals, nl, nl_count, ht, hr, snl, scount, sht, shr, n_re
             break
     for i in range(nl_count.shape[0] if any_wrap else 0):
         for e_k in range(nl_count[i]):
-            j = nl[i, e_k] >> ENTRY_SHIFT
+            j = entry_partner(nl[i, e_k])
             if wk[i] != 0 or wk[j] != 0:
                 _lookup_into(keys, vals, pid[i], pid[j], 0, n_img, cos_t, sin_t, pid_span, ht, hr, i, e_k)
     for i in range(scount.shape[0]):
         for e_k in range(scount[i]):
-            q = (snl[i, e_k] >> ENTRY_SHIFT) - n_real
+            q = entry_partner(snl[i, e_k]) - n_real
             _lookup_into(keys, vals, pid[i], pid[gsrc[q]], gk[q], n_img, cos_t, sin_t, pid_span, sht, shr, i, e_k)
 
 
@@ -658,6 +658,9 @@ class SectorImages:
             history_lookup(keys, vals, sim.nl, sim.nl_count, sim.hist_t, sim.hist_r, snl, scount, self.sht, self.shr, n,
                            self.gsrc, self.gk, wk, s.particle_id, self.n_img, self.cos_t, self.sin_t, self.pid_span)
             self.table = None
+            # the lookup wrote springs the pair loop must read: flag their entries (dem.neighbors.STORED_BIT)
+            mark_stored(sim.nl, sim.nl_count, sim.hist_t, sim.hist_r)
+            mark_stored(snl, scount, self.sht, self.shr)
         self.n_entries = int(scount.sum())
         T = sim.threads
         work = scount + 1

@@ -430,12 +430,14 @@ class Simulation:
         self.tbuf[:] = 0.0
         ht, hr, wt, wr, wn, wtouch = (self.hist_t.copy(), self.hist_r.copy(), self.wh_t.copy(), self.wh_r.copy(),
                                       self.wh_n.copy(), self.wh_touch.copy())
+        nl = self.nl.copy()  # with the entries' stored-springs flags (dem.neighbors.STORED_BIT)
         sec = self._sector
         if sec is not None:
-            sht, shr = sec.sht.copy(), sec.shr.copy()
+            sht, shr, snl = sec.sht.copy(), sec.shr.copy(), sec.snl.copy()
         self._forces_and_kick(kick=False)
+        self.nl[:] = nl
         if sec is not None:
-            sec.sht[:], sec.shr[:] = sht, shr
+            sec.sht[:], sec.shr[:], sec.snl[:] = sht, shr, snl
         s.velocity_m_s[:] = v0
         s.angular_velocity_rad_s[:] = w0
         # the history increments of this evaluation used dt; restore so step 1 starts from the given state

@@ -107,13 +107,13 @@ def history_by_ids(sim):
     """The engine's pair history as {(id_lo, id_hi): (tangential spring [m], EPSD torque [N m])}, each vector
     as seen from the lower id (the list keeps a pair in the row of its lower array index, which need not be the
     lower id: such rows are flipped), for the pairs currently touching."""
-    from dem.neighbors import CODE_MASK, ENTRY_SHIFT
+    from dem.neighbors import CODE_MASK, entry_partners
 
     s = sim.state
     out = {}
     for i in range(s.n):
         for k in range(sim.nl_count[i]):
-            j = sim.nl[i, k] >> ENTRY_SHIFT
+            j = int(entry_partners(sim.nl[i, k]))
             d = s.position_m[j] + sim.shift[sim.nl[i, k] & CODE_MASK] - s.position_m[i]
             if np.linalg.norm(d) >= s.radius_m[i] + s.radius_m[j]:
                 continue

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dem import BlowUpError, Box, DEMInputError, MaterialTable, Mesh, ParticleState, Simulation
-from dem.neighbors import CODE_MASK, ENTRY_SHIFT
+from dem.neighbors import CODE_MASK, entry_partners
 from dem.timestep import check_dt, estimate, rayleigh_time_s
 
 from dem_fixtures import R_BEAD, RHO_GLASS, materials, random_gas
@@ -25,7 +25,7 @@ def _list_as_set(sim):
     out = set()
     for i in range(s.n):
         for k in range(sim.nl_count[i]):
-            j, c = sim.nl[i, k] >> ENTRY_SHIFT, sim.nl[i, k] & CODE_MASK
+            j, c = int(entry_partners(sim.nl[i, k])), sim.nl[i, k] & CODE_MASK
             a, b, img = int(s.particle_id[i]), int(s.particle_id[j]), (c // 9 - 1, (c // 3) % 3 - 1, c % 3 - 1)
             if a > b:  # the list stores a pair in the row of its lower array index; compare by id
                 a, b, img = b, a, tuple(-v for v in img)

@@ -233,7 +233,7 @@ def test_seam_list_holds_every_image_contact_once(n_img):
     contacts' histories: the n = 8 case of test_sliding_pair_keeps_its_history_across_the_seam.)"""
     import numba
 
-    from dem.neighbors import ENTRY_SHIFT
+    from dem.neighbors import entry_partners
     from naive import brute_force_seam_contacts
 
     sec = Sector(n_img, (0.01, -0.02))
@@ -257,7 +257,7 @@ def test_seam_list_holds_every_image_contact_once(n_img):
         got = []
         for i in range(s.n):
             for e in S.snl[i, :S.scount[i]]:
-                q = (int(e) >> ENTRY_SHIFT) - s.n
+                q = int(entry_partners(e)) - s.n
                 got.append((int(pid[i]), int(pid[S.gsrc[q]]), int(S.gk[q])))
         want = brute_force_seam_contacts(s.position_m[:s.n], s.radius_m[:s.n], pid, sim.skin, n_img,
                                          sec.axis_xy_m)
