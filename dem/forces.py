@@ -24,7 +24,7 @@ from dem.contact import (BLOCK, MODEL_HERTZ, NROWS, ROLL_CDT, ROLL_EPSD, cdt_blo
                          epsd_torque, finish_block, geometry_block, hertz_block, hertz_coefficients, hooke_block,
                          hooke_coefficients, sjkr_block, sjkr_pair, sjkr_wall, tangential_history,
                          tangential_history_block)
-from dem.integrate import kick_drift_one
+from dem.integrate import drift_record, kick_drift_one
 from dem.neighbors import CODE_MASK, ENTRY_MASK, ENTRY_SHIFT, STORED_BIT
 from dem.walls import behind_face, closest_point_on_triangle, feature_is_covered, feature_is_owned
 
@@ -528,7 +528,7 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
                       kd_out):
     """Wall contacts, reduction of the per-thread pair buffers, gravity and the second half kick; with ``fuse``
     also the next step's first half kick and drift (:func:`dem.integrate.kick_drift_one`, its arguments
-    ``x_ref`` .. ``time_s`` (the next step's start time [s]) and per-thread ``kd_out`` (T, 2) as
+    ``x_ref`` .. ``time_s`` (the next step's start time [s]) and per-thread ``kd_out`` (T, KD_COLS) as
     :func:`dem.integrate.kick_drift`'s ``out``; only between two steps with no Python in between: ``f``/``tq``
     then hold zeros, not the totals, when the call returns).
 
@@ -558,6 +558,8 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
         e_coh = 0.0
         kd_dmax = 0.0
         kd_removed = 0.0
+        lo0 = lo1 = lo2 = np.inf
+        hi0 = hi1 = hi2 = -np.inf
         used = np.zeros(kslots, np.bool_)
         # the thread's mesh loads summed in a private array, copied out once: mesh_force[t] rows of different
         # threads share a cache line, and writing them per contact made the line bounce between the cores
@@ -688,15 +690,21 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
                 if not (sp2 == sp2):
                     vmax2 = np.inf
             if fuse:  # the next step's first half kick and drift while the row is in cache
-                d = kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z, remove_z,
-                                   time_s, dt)
+                d, e0, e1, e2 = kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z,
+                                               remove_z, time_s, dt)
                 if d < 0.0:
                     kd_removed += 1.0
-                elif d > kd_dmax:
-                    kd_dmax = d
+                else:
+                    if d > kd_dmax:
+                        kd_dmax = d
+                    lo0 = min(lo0, e0)
+                    lo1 = min(lo1, e1)
+                    lo2 = min(lo2, e2)
+                    hi0 = max(hi0, e0)
+                    hi1 = max(hi1, e1)
+                    hi2 = max(hi2, e2)
         if fuse:
-            kd_out[t, 0] = kd_dmax
-            kd_out[t, 1] = kd_removed
+            drift_record(kd_out, t, kd_dmax, kd_removed, lo0, lo1, lo2, hi0, hi1, hi2)
         for mm in range(mesh_force.shape[1]):
             mesh_force[t, mm, 0] = mf[mm, 0]
             mesh_force[t, mm, 1] = mf[mm, 1]

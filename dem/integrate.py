@@ -7,6 +7,8 @@ in between (inside the compiled loop, :mod:`dem.loop`) the second half kick of o
 and drift of the next run in the same pass over the particles (:func:`kick_drift_one` called by
 walls_reduce_kick): the same arithmetic in the same order, one sweep over x, v, w, f, tq fewer per step.
 """
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -16,8 +18,9 @@ from dem.config import NJIT, NJIT_PARALLEL
 @njit(inline="always", **NJIT)  # numba-IR inlined: an out-of-line call per particle cost +70% (measured)
 def kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z, remove_z, time_s, dt):
     """:func:`kick_drift` for particle i (alive): first half kick, f/tq zeroed, drift, exit crossing, removal.
-    Returns the squared displacement since the last rebuild [m^2] (inf when NaN), or -1.0 when the particle
-    fell below ``remove_z`` (then marked dead). Mutates row i of v, w, f, tq, x, exit_time, alive."""
+    Returns (squared displacement since the last rebuild [m^2] (inf when NaN), or -1.0 when the particle fell
+    below ``remove_z`` (then marked dead); the displacement x - x_ref (3) [m]). Mutates row i of v, w, f, tq,
+    x, exit_time, alive."""
     h = 0.5 * dt / mass[i]
     v[i, 0] += h * f[i, 0]
     v[i, 1] += h * f[i, 1]
@@ -41,11 +44,33 @@ def kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, ex
         exit_time[i] = time_s + dt
     if x[i, 2] < remove_z:
         alive[i] = False
-        return -1.0
-    d = (x[i, 0] - x_ref[i, 0]) ** 2 + (x[i, 1] - x_ref[i, 1]) ** 2 + (x[i, 2] - x_ref[i, 2]) ** 2
+        return -1.0, 0.0, 0.0, 0.0
+    e0 = x[i, 0] - x_ref[i, 0]
+    e1 = x[i, 1] - x_ref[i, 1]
+    e2 = x[i, 2] - x_ref[i, 2]
+    d = e0 * e0 + e1 * e1 + e2 * e2
     if d != d:  # NaN positions force a rebuild, where the blow-up check names them
-        return np.inf
-    return d
+        return np.inf, 0.0, 0.0, 0.0
+    return d, e0, e1, e2
+
+
+#: columns of the per-thread drift summary ``out`` (T, KD_COLS) of :func:`kick_drift` (and of the fused pass of
+#: dem.forces.walls_reduce_kick): max squared displacement [m^2], particles removed, min displacement per axis
+#: (3) [m], max displacement per axis (3) [m] (displacements x - x_ref since the last rebuild, alive particles)
+KD_COLS = 8
+
+
+@njit(inline="always", **NJIT)
+def drift_record(out, t, dmax, removed, lo0, lo1, lo2, hi0, hi1, hi2):
+    """Write thread t's drift summary into row t of ``out`` (T, KD_COLS) (see :data:`KD_COLS`)."""
+    out[t, 0] = dmax
+    out[t, 1] = removed
+    out[t, 2] = lo0
+    out[t, 3] = lo1
+    out[t, 4] = lo2
+    out[t, 5] = hi0
+    out[t, 6] = hi1
+    out[t, 7] = hi2
 
 
 @njit(**NJIT_PARALLEL)
@@ -56,36 +81,78 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
     Mutates: ``v``, ``w`` (+ dt/2 F/m, dt/2 T/I), ``f``, ``tq`` (zeroed after the kick: they are the pair
     loop's thread-0 force/torque accumulators), ``x`` (+ dt v), ``exit_time`` (time [s] of the first
     downward crossing of z = exit_z), ``alive`` (False below ``remove_z``; compacted out at the next rebuild),
-    ``out`` (T, 2): [max squared displacement since the last rebuild [m^2] of
-    alive particles, number of particles removed this step].
+    ``out`` (T, KD_COLS): the drift summary of :data:`KD_COLS` (alive particles, displacements since the last
+    rebuild, particles removed this step).
     """
     nthreads = bounds.shape[0] - 1
     for t in prange(nthreads):
         dmax = 0.0
         removed = 0.0
+        lo0 = lo1 = lo2 = np.inf
+        hi0 = hi1 = hi2 = -np.inf
         for i in range(np.uint64(bounds[t]), np.uint64(bounds[t + 1])):  # unsigned: no wraparound code
             if not alive[i]:
                 continue
-            d = kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z, remove_z, time_s, dt)
+            d, e0, e1, e2 = kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z,
+                                           remove_z, time_s, dt)
             if d < 0.0:
                 removed += 1.0
-            elif d > dmax:
+                continue
+            if d > dmax:
                 dmax = d
-        out[t, 0] = dmax
-        out[t, 1] = removed
+            lo0 = min(lo0, e0)
+            lo1 = min(lo1, e1)
+            lo2 = min(lo2, e2)
+            hi0 = max(hi0, e0)
+            hi1 = max(hi1, e1)
+            hi2 = max(hi2, e2)
+        drift_record(out, t, dmax, removed, lo0, lo1, lo2, hi0, hi1, hi2)
 
 
 @njit(cache=True)
 def drift_summary(out):
-    """(largest squared displacement since the last rebuild [m^2], particles removed) of :func:`kick_drift`'s
-    per-thread ``out`` (T, 2): one compiled call per step instead of two NumPy reductions (~10 us each)."""
+    """(largest squared displacement since the last rebuild [m^2], particles removed, squared diagonal of the
+    displacements' bounding box [m^2]) of :func:`kick_drift`'s per-thread ``out`` (T, KD_COLS): one compiled
+    call per step instead of NumPy reductions (~10 us each). Any two particles' displacements differ by at most
+    that diagonal."""
     dmax2 = 0.0
     removed = 0.0
+    spread2 = 0.0
     for t in range(out.shape[0]):
         if not (out[t, 0] <= dmax2):  # NaN propagates (forces a rebuild, where the blow-up check names it)
             dmax2 = out[t, 0]
         removed += out[t, 1]
-    return dmax2, removed
+    for a in range(3):
+        lo = np.inf
+        hi = -np.inf
+        for t in range(out.shape[0]):
+            lo = min(lo, out[t, 2 + a])
+            hi = max(hi, out[t, 5 + a])
+        if hi > lo:
+            spread2 += (hi - lo) * (hi - lo)
+    return dmax2, removed, spread2
+
+
+@njit(cache=True)
+def lists_expired(dmax2, spread2, mesh_disp, skin, relative, walls):
+    """True when the pair or wall list may miss a contact (or a displacement is not finite), from
+    :func:`drift_summary`'s numbers, the moving meshes' largest displacement ``mesh_disp`` [m] and ``skin`` [m].
+
+    The pair list holds every pair within r_i + r_j + skin at the rebuild, so it stays complete while no two
+    particles' displacements differ by more than the skin: with ``relative`` the test is the smaller of the
+    displacements' bounding-box diagonal and twice the largest displacement <= skin (a bed moving as a whole,
+    or in free fall, keeps its list; a bed at rest with one part moving rebuilds after that part moved a full
+    skin); without it (a sector: its ghosts' displacements are rotated copies) twice the largest displacement. The wall list holds every triangle within r_i + skin,
+    so with ``walls`` (any triangle) it expires when a particle and a mesh together moved a skin
+    (``relative``) or half a skin (the conservative rule of a sector)."""
+    dmax = math.sqrt(dmax2)
+    if not math.isfinite(dmax):
+        return True
+    if relative:
+        # two bounds on |d_i - d_j|: the bounding box's diagonal (tight for a bed moving together) and twice
+        # the largest displacement (tight when particles move apart in several directions)
+        return min(math.sqrt(spread2), 2.0 * dmax) > skin or (walls and dmax + mesh_disp > skin)
+    return not (dmax + mesh_disp <= 0.5 * skin)
 
 
 @njit(cache=True)

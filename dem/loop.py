@@ -27,7 +27,7 @@ from numba import njit, prange
 from dem.config import NJIT, NJIT_PARALLEL
 from dem.contact import ROLL_EPSD
 from dem.forces import diag_summary, pair_forces, pair_forces_scalar, walls_reduce_kick
-from dem.integrate import drift_summary, kick_drift
+from dem.integrate import drift_summary, kick_drift, lists_expired
 from dem.neighbors import build_pair_list, cell_sort, rebuild_prologue, transfer_history
 from dem.walls import build_wall_list
 
@@ -411,12 +411,11 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
             time_s += dt
             step += 1
             psteps += n
-            dmax2, removed = drift_summary(kd_out)
+            dmax2, removed, spread2 = drift_summary(kd_out)
             if n and removed:
                 nlog = harvest(n, alive, logged, pid, exit_t, v, x, time_s, LOG, nlog)
-            dmax = math.sqrt(dmax2) if n else 0.0
-            if not (dmax + mesh_disp <= 0.5 * skin):
-                if not math.isfinite(dmax):
+            if n and lists_expired(dmax2, spread2, mesh_disp, skin, True, have_tris):
+                if not math.isfinite(dmax2):
                     status = NONFINITE
                     break
                 if mesh_disp > 0.0 and have_tris:

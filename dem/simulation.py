@@ -19,7 +19,7 @@ from dem.errors import DEMInputError, require
 from dem import loop as LP
 from dem.forces import pair_buffers, pair_forces, pair_forces_scalar, walls_reduce_kick
 from dem.guards import EnergyGuard, check_bounds, raise_blowup
-from dem.integrate import drift_summary, energy_terms, kick_drift
+from dem.integrate import KD_COLS, drift_summary, energy_terms, kick_drift, lists_expired
 from dem.materials import MaterialTable
 from dem.neighbors import (MAX_PARTICLES, build_pair_list, cell_sort, permuted_many, rebuild_prologue, shift_table,
                            transfer_history)
@@ -251,8 +251,8 @@ class Simulation:
         self.walls.refresh_state()
 
     def move_mesh(self, name, displacement_m):
-        """Translate a wall by ``displacement_m`` (3,) [m]; the wall list is rebuilt when walls and particles
-        together have moved more than half the skin."""
+        """Translate a wall by ``displacement_m`` (3,) [m]; the lists are rebuilt when a wall and a particle
+        together have moved a skin (:func:`dem.integrate.lists_expired`)."""
         k = self.walls.mesh_index(name)
         self.walls.translate(k, displacement_m)
         self.wall_changes += 1
@@ -354,12 +354,12 @@ class Simulation:
         self.time_s += self.dt
         self.step += 1
         self.particle_steps += s.n
-        dmax2, removed = drift_summary(self._kd_out)
+        dmax2, removed, spread2 = drift_summary(self._kd_out)
         if s.n and removed:
             self._harvest_dead()
-        dmax = math.sqrt(dmax2) if s.n else 0.0
-        if not (dmax + self._mesh_disp <= 0.5 * self.skin):
-            if not np.isfinite(dmax):
+        if s.n and lists_expired(dmax2, spread2, self._mesh_disp, self.skin, self._sector is None,
+                                 self.walls.n_triangles > 0):
+            if not np.isfinite(dmax2):
                 self._raise_blowup("non-finite position")
             t1 = time.perf_counter()
             self.timings["force_s"] += t1 - t0
@@ -582,7 +582,7 @@ class Simulation:
             self._pair_diag = np.zeros((T, 5))
             self._pair_scratch = pair_buffers(T)
             self._wall_diag = np.zeros((T, 8))
-            self._kd_out = np.zeros((T, 2))
+            self._kd_out = np.zeros((T, KD_COLS))
         # thread 0's force/torque buffer is the state's force/torque array itself (kick_drift zeroes it after the
         # first half kick, the pair loop accumulates into it, walls_reduce_kick writes the totals back): one
         # (N, 3) stream less per step than a separate buffer (the state arrays were just reordered: re-point)

@@ -77,13 +77,15 @@ def test_history_cdt_epsd_match_naive_stepper_over_many_steps_with_rebuilds(roll
     """400 steps (3 Hertz contact times) of the compressed drifting layer: positions within 1e-9 r (modulo
     the period), velocities and spins within 1e-7 of their scale, of the naive stepper; the engine rebuilt its
     list > 50 times; every contact slid for a while, rolling went plastic, and the layer crossed the periodic
-    boundaries."""
+    boundaries. A layer drifting as a whole keeps its list (dem.integrate.lists_expired: only relative
+    displacements expire it), so the rebuilds that carry the histories over are forced every 5 steps."""
     sim, ref = _layer(rolling)
     rebuilds0 = sim.n_rebuilds
     x_start = {int(p): x.copy() for p, x in zip(sim.state.particle_id, sim.state.position_m)}
-    for _ in range(STEPS // 50):
-        sim.run(50)
-        for _ in range(50):
+    for _ in range(STEPS // 5):
+        sim.run(5)
+        sim._rebuild()  # between steps: the arrays are permuted and the histories carried to the new list
+        for _ in range(5):
             ref.step()
     pid, x, v, w = _engine_by_id(sim)
     o = np.argsort(ref.pid)
