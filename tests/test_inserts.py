@@ -462,3 +462,82 @@ def test_drain_with_a_cone_insert_in_a_sector(tmp_path):
     assert res["inserts"][0]["kind"] == "cone_insert"
     assert res["regime"]["verdict"] in ("mass", "funnel", "transitional")
     assert res["uniformity"]["n_samples"] > 0
+
+
+# ------------------------------------------------------------------------------ tube banks in a 3-D storage bin
+def pyramid_bin_raw(inserts, count=2000) -> dict:
+    """The 3-D storage bin of cases/studies/inserts_tube_bank_3d: a 45 deg pyramid (30 mm outlet, 0.1 m square
+    bin, converging part 35 mm high, rim at 0.14 m), 5 mm beads."""
+    return {"name": "ins_pyr_bin", "geometry": {"kind": "pyramid", "half_angle_deg": 45.0, "outlet_m": 0.03,
+                                                "top_width_m": 0.1, "bin_height_m": 0.105},
+            "particles": {"count": count, "diameter_m": 0.005}, "inserts": inserts}
+
+
+PYR_BANK = {"kind": "tube_bank", "name": "hx", "tube_diameter_m": 0.012, "horizontal_pitch_m": 0.036,
+            "vertical_pitch_m": 0.022, "rows": 2, "layout": "staggered", "first_row_z_m": 0.045}
+
+
+def test_tube_positions_across_a_3d_square_bin_by_hand():
+    """Rows at z = 45 and 67 mm (in the vertical bin, x and y walls at 0 and 0.1 m). A tube is kept while its
+    section keeps one diameter (5 mm) from the y walls: row 0 at y = 50 and 50 +- 36 mm (edge at 92 mm, 8 mm from
+    the wall), row 1 staggered at 50 +- 18 mm (50 +- 54 mm would cross the wall). Each tube runs along x from wall
+    to wall, its capped ends 0.2 d = 1 mm off the walls (x0 = 1 mm, x1 = 99 mm, within the bisection's 1e-4 m);
+    solid volume = sum of length x the 24-gon's area 12 R^2 sin(pi/12)."""
+    h = hopper_of(pyramid_bin_raw([PYR_BANK]))
+    it = h.internals.items[0]
+    assert it.info["tubes_per_row"] == [3, 2]
+    assert np.allclose(np.array(it.info["tube_y_m"]), [0.014, 0.05, 0.086, 0.032, 0.068], atol=1e-12)
+    assert np.allclose(it.info["tube_z_m"], [0.045] * 3 + [0.067] * 2, atol=1e-12)
+    x = np.array(it.info["tube_x_range_m"])
+    assert np.allclose(x[:, 0], 0.001, atol=1e-4) and np.allclose(x[:, 1], 0.099, atol=1e-4)
+    R = 0.006
+    area = 12 * R * R * math.sin(math.pi / 12)
+    assert it.info["solid_volume_m3"] == pytest.approx(float(np.sum(x[:, 1] - x[:, 0])) * area, rel=1e-12)
+    assert it.closed and it.one_sided and it.attached
+    # capped: a closed volume per tube (5 watertight bodies), normals outwards
+    bodies = it.mesh.split(only_watertight=True)
+    assert len(bodies) == 5 and all(b.volume > 0 for b in bodies)
+
+
+def test_fill_places_no_bead_inside_a_3d_tube():
+    """4000 beads in the 3-D bin with the tube bank: counted by hand (the tube as a cylinder of the
+    circumscribed radius R, between its caps), no bead centre lies inside a tube or within one bead radius of
+    its surface (brute-force closest points on the triangles), and beads lie below and above both rows."""
+    h = hopper_of(pyramid_bin_raw([PYR_BANK], count=4000))
+    r = np.full(4000, 0.0025)
+    pos = fill_hopper(h, 4000, r, 1)
+    it = h.internals.items[0]
+    inside = 0
+    for (y, z, x0, x1, R) in it.tubes:
+        inside += np.count_nonzero((pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (np.hypot(pos[:, 1] - y, pos[:, 2] - z) < R))
+    assert inside == 0
+    tri = np.asarray(it.mesh.triangles)
+    near = pos[np.abs(pos[:, 2] - 0.056) < 0.025]        # the beads around the two rows
+    d = np.array([np.sqrt(((trimesh.triangles.closest_point(tri, np.repeat(p[None], len(tri), 0)) - p) ** 2)
+                          .sum(axis=1)).min() for p in near])
+    assert len(near) > 100 and np.count_nonzero(d < 0.0025) == 0
+    assert np.count_nonzero(pos[:, 2] < 0.039) > 0 and np.count_nonzero(pos[:, 2] > 0.073) > 0
+    assert np.all(h.free(pos, 0.999 * r))
+
+
+def test_a_bead_resting_on_a_3d_tube_feels_one_hertz_contact():
+    """A 5 mm bead on the top face of the axis tube of the 3-D bin (apothem R cos(pi/24) above its axis, halfway
+    along it): after it settles, exactly one wall contact and the static Hertz overlap of its weight."""
+    from dem import Box, ParticleState, Simulation
+    from workbench.build.runner import build_materials
+
+    case = case_from_dict(pyramid_bin_raw([PYR_BANK], count=10), ROOT)
+    h = build_hopper(case)
+    r = 0.0025
+    top = 0.045 + 0.006 * math.cos(math.pi / 24)
+    st = ParticleState.from_spheres([[0.0503, 0.05, top + r]], r, 2500.0)
+    sim = Simulation(st, build_materials(case), Box(h.box_lo, h.box_hi, h.periodic),
+                     h.internals.engine_meshes(material=1), dt_s=2e-5, gravity_m_s2=(0, 0, -9.81), threads=1,
+                     v_char_m_s=0.2)
+    counts = []
+    for _ in range(20):
+        sim.run(int(0.01 / sim.dt))
+        counts.append(sim._wall_diag[:, 2].sum())
+    assert set(counts[5:]) == {1.0}
+    m = 2500.0 * 4.0 / 3.0 * math.pi * r ** 3
+    assert top + r - sim.state.position_m[0, 2] == pytest.approx(_hertz_overlap(m, r=r), rel=0.01)
