@@ -466,8 +466,8 @@ def test_drain_with_a_cone_insert_in_a_sector(tmp_path):
 
 # ------------------------------------------------------------------------------ tube banks in a 3-D storage bin
 def pyramid_bin_raw(inserts, count=2000) -> dict:
-    """The 3-D storage bin of cases/studies/inserts_tube_bank_3d: a 45 deg pyramid (30 mm outlet, 0.1 m square
-    bin, converging part 35 mm high, rim at 0.14 m), 5 mm beads."""
+    """A 3-D storage bin like cases/studies/inserts_tube_bank_3d (there 80 mm wide): a 45 deg pyramid (30 mm
+    outlet, 0.1 m square bin, converging part 35 mm high, rim at 0.14 m), 5 mm beads."""
     return {"name": "ins_pyr_bin", "geometry": {"kind": "pyramid", "half_angle_deg": 45.0, "outlet_m": 0.03,
                                                 "top_width_m": 0.1, "bin_height_m": 0.105},
             "particles": {"count": count, "diameter_m": 0.005}, "inserts": inserts}
