@@ -112,6 +112,23 @@ def test_mismatched_pairs_are_refused():
         insert_pair(wo, wo)
 
 
+def test_a_without_run_with_some_of_the_inserts_compares_the_added_ones():
+    """Tubes without -> tubes with an insert below them (issue 17, the storage bin): the page is about the added
+    insert; a without-run with an insert the with-run lacks, or with all of them and no more, is refused."""
+    tubes = {"kind": "tube_bank", "name": "hx", "tube_diameter_m": 0.012}
+    cone = {"kind": "cone_insert", "name": "binsert", "z_bottom_m": 0.025}
+    wo, wi = _result("bin_tubes", inserts=[tubes], **WITHOUT), _result("bin_tubes_insert", inserts=[tubes, cone], **WITH)
+    pair = insert_pair(wo, wi)
+    assert pair["inserts"] == [cone] and pair["common_inserts"] == [tubes]
+    assert pair["summary"].startswith("With cone_insert 'binsert' (added to tube_bank 'hx'): verdict funnel -> mass")
+    other = _result("bin_baffle", inserts=[BAFFLE], **WITHOUT)
+    with pytest.raises(ValueError, match="without-insert run 'bin_baffle': it has inserts \\(baffle\\); allowed: "
+                                         "a run whose case has no \\[\\[inserts\\]\\], or only some"):
+        insert_pair(other, wi)
+    with pytest.raises(ValueError, match="without-insert run 'bin_tubes_insert': it has inserts \\(hx, binsert\\)"):
+        insert_pair(wi, wi)
+
+
 def test_cli_without_option(pair_dirs, capsys):
     from workbench.cli import compare
 

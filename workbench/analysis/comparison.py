@@ -466,16 +466,24 @@ def _change(key: str, a: Any, b: Any) -> str:
 def insert_pair(without: dict, with_: dict, *, strict: bool = True) -> dict:
     """The "without -> with insert" comparison of two runs of the same case (two ``result.json`` dicts).
 
+    The "without" run may carry internals of its own when the "with" run has all of them and more (e.g. a tube
+    bank without and with an insert below it): the comparison is then about the added inserts.
+
     Returns ``{"rows": [{"key", "name", "unit", "fmt", "without", "with", "change"}], "without": values,
-    "with": values, "inserts": [the with-run's inserts], "differences": [case keys that differ],
-    "summary": sentence}`` (values: :func:`pair_values`). ``strict``: ValueError when the "without" run has
-    inserts or the "with" run has none (each named by its case name)."""
+    "with": values, "inserts": [the inserts the with-run adds], "common_inserts": [inserts in both runs],
+    "differences": [case keys that differ], "summary": sentence}`` (values: :func:`pair_values`). ``strict``:
+    ValueError when the "without" run has an insert the "with" run lacks, or the "with" run adds none (each
+    named by its case name)."""
+    base, full = _inserts_of(without), _inserts_of(with_)
+    common = [i for i in full if i in base]
+    added = [i for i in full if i not in base]
     if strict:
-        if _inserts_of(without):
+        if base and (len(common) != len(base) or not added):
             raise ValueError(f"without-insert run {without.get('case_name')!r}: it has inserts "
-                             f"({', '.join(str(i.get('name') or i.get('kind')) for i in _inserts_of(without))}); "
-                             "allowed: a run whose case has no [[inserts]]")
-        if not _inserts_of(with_):
+                             f"({', '.join(str(i.get('name') or i.get('kind')) for i in base)}); "
+                             "allowed: a run whose case has no [[inserts]], or only some of the with-insert "
+                             f"run {with_.get('case_name')!r}'s (the same tables)")
+        if not full:
             raise ValueError(f"with-insert run {with_.get('case_name')!r}: its case has no [[inserts]]; "
                              "allowed: a run with at least one insert")
     va, vb = pair_values(without), pair_values(with_)
@@ -484,7 +492,10 @@ def insert_pair(without: dict, with_: dict, *, strict: bool = True) -> dict:
     rows[[r["key"] for r in rows].index("rate_kg_s")]["ci95"] = {"without": va["rate_ci95_kg_s"],
                                                                 "with": vb["rate_ci95_kg_s"]}
     names = ", ".join(f"{i.get('kind', 'insert')}" + (f" '{i['name']}'" if i.get("name") else "")
-                      for i in _inserts_of(with_))
+                      for i in added)
+    if common:
+        names += " (added to " + ", ".join(f"{i.get('kind', 'insert')}" + (f" '{i['name']}'" if i.get("name")
+                                                                           else "") for i in common) + ")"
     ra, rb = va["rate_kg_s"], vb["rate_kg_s"]
     rate = (f"the rate goes from {ra:.4f} to {rb:.4f} kg/s ({(rb - ra) / ra:+.1%})"
             if ra and rb is not None else "the rate change is not known (a run has no fitted rate)")
@@ -492,7 +503,7 @@ def insert_pair(without: dict, with_: dict, *, strict: bool = True) -> dict:
                f"{rate}; velocity CV {_fmt(va['cv_mean'])} -> {_fmt(vb['cv_mean'])}; FIFO score "
                f"{_fmt(va['fifo_score'])} -> {_fmt(vb['fifo_score'])}. One seed each: a difference smaller "
                "than the seed-to-seed scatter is not a finding.")
-    return {"rows": rows, "without": va, "with": vb, "inserts": _inserts_of(with_),
+    return {"rows": rows, "without": va, "with": vb, "inserts": added, "common_inserts": common,
             "differences": case_differences(without, with_), "summary": summary}
 
 

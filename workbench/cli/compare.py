@@ -6,7 +6,8 @@
     hopper compare results/cone_baffle-<hash> --without results/funnel_cone-<hash>   # without -> with insert
 
 ``--without RUN_DIR`` (issue 17): the target is a finished run WITH inserts and RUN_DIR the same case without
-them; the page ``insert_compare.html`` (verdict, rate, velocity CV, stagnant fractions, FIFO score side by side,
+them (or with only some of them: e.g. a tube bank without and with an insert below it); the page
+``insert_compare.html`` (verdict, rate, velocity CV, stagnant fractions, FIFO score side by side,
 every number from the two result.json) goes into ``--out`` (default: the with-insert run folder).
 
 RUN_DIR (a folder with result.json): the page goes into ``--out`` (default: the run folder); calibrations,
@@ -41,8 +42,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="override a case value (CASE only), e.g. --set drain.max_time_s=3")
     p.add_argument("--quiet", action="store_true", help="no progress bar when the case has to be run")
     p.add_argument("--without", default=None, metavar="RUN_DIR",
-                   help="a finished run of the same case WITHOUT inserts: write the without -> with insert page "
-                        "(insert_compare.html) for the target run folder, which has them")
+                   help="a finished run of the same case WITHOUT inserts (or with only some of the target's): write the "
+                        "without -> with insert page (insert_compare.html) for the target run folder, which has them")
 
 
 def _finished(run_dir: Path, case_hash: str) -> bool:

@@ -553,6 +553,10 @@ def insert_pair_html(without_dir: Path, with_dir: Path, pair: dict, images: dict
         label = f"{ins.get('kind')} {ins['name']!r}" if ins.get("name") else str(ins.get("kind"))
         h.append(f"<li>{_e(label)}: {_e(keys)}</li>")
     h.append("</ul>")
+    if pair.get("common_inserts"):
+        h.append('<p class="note">In both runs: ' + _e(", ".join(
+            f"{i.get('kind')} {i['name']!r}" if i.get("name") else str(i.get("kind"))
+            for i in pair["common_inserts"])) + ".</p>")
     h.append("<h2>Velocity CV per section</h2>")
     levels = [(_e(side), z, cv) for side in ("without", "with") for z, cv in pair[side]["levels"]]
     if levels:
