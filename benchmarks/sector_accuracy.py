@@ -2,7 +2,8 @@
 the regime verdict, and the cost.
 
 Two round hoppers of 3,000 5 mm beads with an 8 d outlet (a smooth-walled 30 deg cone, mass flow; a
-flat-bottomed bin, funnel flow), each drained to empty as the full hopper
+flat-bottomed bin, funnel flow) and a square one (``pyramid18``: the lab pyramid's 18 deg and square outlet, 8 d,
+n = 2 and 4 only: ``--geometries pyramid18 --n 2,4``), each drained to empty as the full hopper
 and as 1/n sectors (``geometry.sector_deg`` = 360/n), ``--seeds`` seeds each, one thread per run
 (``NUMBA_NUM_THREADS=1``, run it under ``nice``). Per geometry and n: the mean full-hopper rate over the seeds
 (``full_hopper_mass_flow_rate_kg_s`` = sector rate x n) against the full runs' mean, the difference with the
@@ -37,6 +38,14 @@ BASE = {
                      "bin_height_m": 0.06, "segments": 48},
         "particles": {"count": 3000, "diameter_m": 0.005, "mu": 0.3, "mu_roll": 0.05},
         "walls": {"mu": 0.1, "mu_roll": 0.01},
+    },
+    # the lab pyramid's 18 deg walls and square outlet, scaled to 3,000 beads (issue 18 item 4): square hoppers
+    # allow n = 2 and 4 only (--geometries pyramid18 --n 2,4); the outlet's quarter chord b sin(45 deg) = 5.7 d
+    "pyramid18": {
+        "geometry": {"kind": "pyramid", "half_angle_deg": 18.0, "outlet_m": 0.04, "top_width_m": 0.1,
+                     "bin_height_m": 0.06},
+        "particles": {"count": 3000, "diameter_m": 0.005, "mu": 0.3, "mu_roll": 0.05},
+        "walls": {"mu": 0.3, "mu_roll": 0.05},
     },
     "bin_flat": {
         "geometry": {"kind": "bin_cylinder", "half_angle_deg": 90.0, "outlet_m": 0.04, "top_width_m": 0.1,

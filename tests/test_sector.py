@@ -289,14 +289,16 @@ FUNNEL_BIN = ROOT / "cases" / "validation" / "drain_funnel_bin.toml"  # 1300 bea
 
 
 def test_sector_case_key_errors():
-    """geometry.sector_deg: cone and bin_cylinder only; 360/sector_deg an integer n (>= 2, or 360 = full) dividing
-    geometry.segments; particles.count >= n; too thin a sector (its chord of the outlet rim narrower than 3 bead
-    diameters, the smallest outlet allowed) is a geometry error naming the smallest allowed angle."""
+    """geometry.sector_deg: cone, bin_cylinder, pyramid and bin_square only (the square kinds' angles:
+    tests/test_sector_square.py); 360/sector_deg an integer n (>= 2, or 360 = full) dividing geometry.segments;
+    particles.count >= n; too thin a sector (its chord of the outlet rim narrower than 3 bead diameters, the
+    smallest outlet allowed) is a geometry error naming the smallest allowed angle."""
     from workbench.build.geometry import GeometryError, check_geometry
     from workbench.case import CaseError, load_case
 
     wedge = ROOT / "cases" / "thesis" / "wedge16_demo.toml"
-    with pytest.raises(CaseError, match="sector_deg.*applies only to geometry.kind = 'cone' | 'bin_cylinder'"):
+    with pytest.raises(CaseError, match=r"sector_deg.*applies only to geometry.kind = 'cone' \| 'bin_cylinder' \| "
+                                        r"'pyramid' \| 'bin_square', not 'wedge'"):
         load_case(wedge, overrides=["geometry.sector_deg=90"])
     with pytest.raises(CaseError, match=r"360/sector_deg = 7.2 is not an integer; allowed: 360/n"):
         load_case(TINY, overrides=["geometry.sector_deg=50"])

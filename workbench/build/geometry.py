@@ -379,7 +379,7 @@ class Hopper:
         if self.kind == "wedge":
             return w * self._depth
         if self.shape == "square":
-            return w * w
+            return w * w / self.sector_n
         n = self._segments
         return 0.5 * n * (w / 2) ** 2 * math.sin(2 * math.pi / n) / self.sector_n
 
@@ -554,6 +554,7 @@ def build_hopper(case, *, x_overhang_m: float | None = None, exit_depth_m: float
 
         reach = 2.0 * (dmax if dmax is not None else 0.05 * W)
         sec = Sector(n_sec, (float(ax), float(ay)))
+        _check_walls_sector_symmetry(kind, {"walls": walls, "valve": valve}, sec, g["sector_deg"], dmax)
         cut = []
         for mesh in (walls, valve):
             keep = triangles_near_wedge(mesh.vertices, mesh.faces, sec, reach)
@@ -578,6 +579,32 @@ def build_hopper(case, *, x_overhang_m: float | None = None, exit_depth_m: float
                                   box_hi=box_hi, axis_xy=np.array([ax, ay]), info=info, top_z_m=float(H),
                                   _profile=prof, _segments=segments, _depth=depth, sector_n=n_sec,
                                   warnings=warnings, plates=plates), case, dmax)
+
+
+def _check_walls_sector_symmetry(kind: str, meshes: Mapping[str, Any], sector, sector_deg: float,
+                                 dmax: float | None) -> None:
+    """GeometryError (field geometry.sector_deg) unless the full hopper's wall and valve meshes map onto themselves
+    under the rotation by the sector angle about the axis (the sector's images are rotated copies of it:
+    :func:`workbench.build.internals.sector_symmetry_defect`, tolerance SECTOR_SYMMETRY_TOL_DIAMETERS x the
+    largest particle diameter, 1 mm without one). The schema already allows only symmetric angles (square kinds:
+    180 or 90 deg; round: n dividing geometry.segments): this guards the meshes themselves."""
+    from workbench.build.internals import SECTOR_SYMMETRY_TOL_DIAMETERS, sector_symmetry_defect
+
+    tol = SECTOR_SYMMETRY_TOL_DIAMETERS * (dmax if dmax else 1e-3)
+    for name, mesh in meshes.items():
+        bad = sector_symmetry_defect(mesh, sector, tol)
+        if bad is None:
+            continue
+        dist, p = bad
+        far = f"{dist:.4g} m" if math.isfinite(dist) else f"more than {10.0 * tol:.3g} m"
+        raise GeometryError([("geometry.sector_deg",
+                              f"geometry.sector_deg = {sector_deg!r}: the {kind} hopper's {name} mesh does not map "
+                              f"onto itself under a rotation by {sector_deg:g} deg about the axis (the point "
+                              f"({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m lands {far} from it), so the other sectors "
+                              f"would not be rotated copies of the simulated one; allowed: a sector angle under "
+                              f"which the hopper is symmetric (pyramid, bin_square: 180 or 90; cone, bin_cylinder: "
+                              f"360/n with n dividing geometry.segments) or the full hopper (remove "
+                              f"geometry.sector_deg)", sector_deg)])
 
 
 def _with_internals(h: Hopper, case, dmax: float | None) -> Hopper:

@@ -56,7 +56,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-__all__ = ["Internal", "Internals", "build_internals", "check_sector_symmetry", "ATTACH_GAP_FRACTION", "perforation_pitch",
+__all__ = ["Internal", "Internals", "build_internals", "check_sector_symmetry", "sector_symmetry_defect", "ATTACH_GAP_FRACTION", "perforation_pitch",
            "pattern_open_fraction"]
 
 #: gap between an attached internal (baffle edge, 3-D tube end) and the walls, in largest particle diameters
@@ -705,21 +705,32 @@ def _check_clearances(fr: _Frame, items: list[Internal]) -> None:
                             f"{clear:.4g} m (one particle diameter) between internals")
 
 
+def sector_symmetry_defect(mesh, sector, tol: float):
+    """How far ``mesh`` (a trimesh) is from mapping onto itself under the rotation by one sector angle about the
+    sector's axis (:class:`dem.sector.Sector`): every vertex and face centroid is rotated and its distance [m] to
+    the unrotated mesh measured. None when each lies within ``tol`` [m]; else (distance [m], or inf when more than
+    10 tol; the worst point (3,) [m] before the rotation). Used for the internals (:func:`check_sector_symmetry`)
+    and the hopper's own walls and valve (:func:`workbench.build.geometry.build_hopper`)."""
+    pts = np.vstack([mesh.vertices, mesh.triangles_center])
+    d = near_distance(sector.rotate(pts, 1), np.asarray(mesh.triangles), 10.0 * tol)
+    if np.all(d <= tol):
+        return None
+    k = int(np.argmax(d))
+    return float(d[k]), pts[k]
+
+
 def check_sector_symmetry(items: Sequence[Internal], sector, dmax: float, sector_deg: float | None = None) -> None:
     """GeometryError unless every internal maps onto itself under the rotation by the sector angle about the
-    sector's axis: each vertex and face centroid, rotated, within :data:`SECTOR_SYMMETRY_TOL_DIAMETERS` x
-    ``dmax`` [m] of the mesh. The error names the insert, the sector angle and the worst point."""
+    sector's axis (:func:`sector_symmetry_defect` with a tolerance of :data:`SECTOR_SYMMETRY_TOL_DIAMETERS` x
+    ``dmax`` [m]). The error names the insert, the sector angle and the worst point."""
     tol = SECTOR_SYMMETRY_TOL_DIAMETERS * dmax
     deg = 360.0 / sector.n if sector_deg is None else float(sector_deg)
     for it in items:
-        m = it.mesh
-        pts = np.vstack([m.vertices, m.triangles_center])
-        d = near_distance(sector.rotate(pts, 1), np.asarray(m.triangles), 10.0 * tol)
-        if np.all(d <= tol):
+        bad = sector_symmetry_defect(it.mesh, sector, tol)
+        if bad is None:
             continue
-        k = int(np.argmax(d))
-        p = pts[k]
-        far = f"{d[k]:.4g} m" if np.isfinite(d[k]) else f"more than {10.0 * tol:.3g} m"
+        dist, p = bad
+        far = f"{dist:.4g} m" if np.isfinite(dist) else f"more than {10.0 * tol:.3g} m"
         raise _gerr(f"inserts[{it.index}]",
                     f"{it.label} does not repeat in every sector of geometry.sector_deg = {deg:g}: rotated by "
                     f"{deg:g} deg about the hopper axis, its point ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m lands "

@@ -76,6 +76,8 @@ OPTIONAL = "<optional>"   # sentinel: the key may be absent (then it is absent f
 
 GEOMETRY_KINDS = ("wedge", "pyramid", "cone", "bin_cylinder", "bin_square", "mesh")
 ANALYTIC_KINDS = ("wedge", "pyramid", "cone", "bin_cylinder", "bin_square")
+#: square cross-section kinds: geometry.sector_deg may only be 180 or 90 (their 4-fold rotational symmetry)
+SQUARE_SECTOR_KINDS = ("pyramid", "bin_square")
 MESH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 
 SECTIONS = ("geometry", "particles", "walls", "contact", "time", "fill", "settle", "drain", "output", "engine")
@@ -219,12 +221,15 @@ SCHEMA: tuple[Field, ...] = (
     Field(_G + "segments", "int", "cone and bin_cylinder only: segments of the tessellated circle", 96,
           lo=16, hi=1024, kinds=("cone", "bin_cylinder")),
     Field(_G + "sector_deg", "float",
-          "cone and bin_cylinder only: simulate one sector of this angle (360/n deg, n = 2, 3, 4, ... an integer "
-          "dividing geometry.segments) with rotational periodic images across its two cut planes; particles.count "
+          "cone, bin_cylinder, pyramid and bin_square only: simulate one sector of this angle (360/n deg) with "
+          "rotational periodic images across its two cut planes; round hoppers: n = 2, 3, 4, ... an integer dividing "
+          "geometry.segments; square hoppers: 180 or 90 (a square maps onto itself only under 90/180/270 deg; a "
+          "quarter of a square outlet narrower than 5/sin(45 deg) = 7.1 particle diameters arches: use 180 there); "
+          "the hopper's walls must map onto themselves under the rotation; particles.count "
           "stays the full hopper's (the sector holds count/n) and rates are reported per sector and for the full "
           "hopper (x n); [[inserts]] must repeat every sector_deg about the axis (coaxial cone inserts, solid or "
           "symmetric-lattice baffles; others are refused); absent or 360 = the full hopper", OPTIONAL, lo=0.0, hi=360.0, lo_open=True, unit="deg",
-          kinds=("cone", "bin_cylinder"), example=45.0),
+          kinds=("cone", "bin_cylinder", "pyramid", "bin_square"), example=45.0),
     Field(_G + "mesh_file", "path", "mesh only: STL/OBJ/PLY file of the walls, relative to the case file",
           REQUIRED, kinds=("mesh",), example="hopper.stl"),
     Field(_G + "mesh_units", "units", "mesh only: units of the mesh file ('m', 'cm', 'mm' or a scale factor)",
@@ -700,7 +705,14 @@ def _validate(raw: Mapping[str, Any], base_dir: Path, source: str | None,
     g = out.get("geometry", {})
     if "sector_deg" in g:
         n_sec = 360.0 / g["sector_deg"]
-        if abs(n_sec - round(n_sec)) > 1e-9 * n_sec or round(n_sec) < 1:
+        n_int = abs(n_sec - round(n_sec)) <= 1e-9 * n_sec and round(n_sec) >= 1
+        if g.get("kind") in SQUARE_SECTOR_KINDS and not (n_int and int(round(n_sec)) in (1, 2, 4)):
+            errors.append(("geometry.sector_deg", f"geometry.sector_deg = {g['sector_deg']!r} with geometry.kind = "
+                                                  f"{g['kind']!r}: a square hopper maps onto itself only under "
+                                                  f"rotations by 90, 180 and 270 deg, so a sector of it must be "
+                                                  f"180 or 90 deg; allowed: sector_deg in [180, 90] (or 360: the "
+                                                  f"full hopper)", g["sector_deg"]))
+        elif not n_int:
             errors.append(("geometry.sector_deg", f"geometry.sector_deg = {g['sector_deg']!r}: 360/sector_deg = "
                                                   f"{n_sec:.6g} is not an integer; allowed: 360/n for an integer "
                                                   f"n >= 2 (180, 120, 90, 72, 60, 45, ...) or 360 (the full hopper)",
