@@ -143,3 +143,21 @@ def test_half_pyramid_drains_with_full_hopper_keys(tmp_path):
     assert data["sector"]["seam_crossings"] > 0
     assert data["full_hopper_mass_flow_rate_kg_s"] == pytest.approx(2 * data["mass_flow_rate_kg_s"], rel=1e-12)
     assert data["dem_rate"]["rate_kg_s"] == pytest.approx(data["full_hopper_mass_flow_rate_kg_s"])
+
+
+@pytest.mark.slow
+def test_half_pyramid_rate_matches_the_full_pyramid(tmp_path):
+    """3,000 beads in the small 18 deg pyramid (benchmarks/sector_accuracy.py case ``pyramid18``), seed 1, drained
+    to empty as the full pyramid and as a half (1,500 beads simulated): the half's full-hopper rate (x 2, the
+    85% -> 15% load-cell slope as every run) within 8.5% of the full run's, and the same regime verdict. The
+    tolerance is 3 standard deviations of a one-seed difference measured by that benchmark (6 seeds each,
+    benchmarks/results/sector-accuracy-20261217-062226.md: relative seed scatter 1.6% full, 2.3% half, so
+    hypot = 2.8%); over the 6 seeds the mean difference was -0.4% +- 1.2% (standard error)."""
+    from workbench.build.runner import run_case
+
+    full = run_case(_case("pyramid", count=3000), tmp_path / "full", threads=1, progress=False)
+    half = run_case(_case("pyramid", 180.0, count=3000), tmp_path / "half", threads=1, progress=False)
+    assert full["n_exited"] == 3000 and half["n_exited"] == 1500
+    rel = half["full_hopper_mass_flow_rate_kg_s"] / full["full_hopper_mass_flow_rate_kg_s"] - 1.0
+    assert abs(rel) <= 0.085, rel
+    assert half["regime"]["verdict"] == full["regime"]["verdict"] == "mass"

@@ -223,8 +223,9 @@ SCHEMA: tuple[Field, ...] = (
     Field(_G + "sector_deg", "float",
           "cone, bin_cylinder, pyramid and bin_square only: simulate one sector of this angle (360/n deg) with "
           "rotational periodic images across its two cut planes; round hoppers: n = 2, 3, 4, ... an integer dividing "
-          "geometry.segments; square hoppers: 180 or 90 (a square maps onto itself only under 90/180/270 deg; a "
-          "quarter of a square outlet narrower than 5/sin(45 deg) = 7.1 particle diameters arches: use 180 there); "
+          "geometry.segments; square hoppers: 180 or 90 (a square maps onto itself only under 90/180/270 deg; below "
+          "an outlet of 7.1 particle diameters a quarter's outlet chord b sin(45 deg) is under 5 d, which biases "
+          "the rate or arches: use 180 there); "
           "the hopper's walls must map onto themselves under the rotation; particles.count "
           "stays the full hopper's (the sector holds count/n) and rates are reported per sector and for the full "
           "hopper (x n); [[inserts]] must repeat every sector_deg about the axis (coaxial cone inserts, solid or "
