@@ -12,6 +12,11 @@ Run folders in RUNS (default results/lab): ``<walls>_<depth>_s<seed>`` for the b
     ... --set seed=2 --out results/lab/smooth_plates_s2
     ... --set geometry.plate_mu=0.32 --set drain.stop_mass_fraction=0.15 --out results/lab/smooth_plates_platemu032
 
+    # the 3-D pyramid as built: one 180 deg sector (exact: the square's 4-fold symmetry; 26,700 of the 53,400
+    # beads simulated; geometry.sector_deg = 180 in the case files), its rate reported for the whole pyramid
+    NUMBA_NUM_THREADS=1 nice -n 10 hopper run cases/lab/lab_pyramid_asbuilt_smooth.toml \\
+        --out results/lab/pyramid_smooth_s1 --threads 1 --no-calibrate --no-catalog      (and _rough)
+
     python3 benchmarks/lab_prediction.py [--runs results/lab]
 
 95% intervals: with n >= 2 seeds Student's t over the seeds; with one seed the load-cell slope's interval combined
@@ -87,27 +92,76 @@ def load_runs(folder: Path):
 SLAB_DEPTH_M = 0.01598  # the thesis' rates are per 15.98 mm of slab depth (Table 4 normalised to it)
 
 
+def full_rate(r) -> tuple[float | None, list | None]:
+    """A run's rate [kg/s] and its slope's 95% interval for the whole hopper: a sector run's
+    ``full_hopper_mass_flow_rate_kg_s`` (the sector's x n), else ``mass_flow_rate_kg_s`` (older runs lack the
+    full-hopper keys; for a full run they are equal)."""
+    if r.get("full_hopper_mass_flow_rate_kg_s") is not None:
+        return r["full_hopper_mass_flow_rate_kg_s"], r.get("full_hopper_mass_flow_rate_ci95_kg_s")
+    return r.get("mass_flow_rate_kg_s"), r.get("mass_flow_rate_ci95_kg_s")
+
+
 def per_slab(r) -> float | None:
-    """A run's rate [kg/s] per 15.98 mm of depth (slab runs of another depth scaled; 3-D runs as they are)."""
-    w = r.get("mass_flow_rate_kg_s")
+    """A run's rate [kg/s] per 15.98 mm of depth (slab runs of another depth scaled; 3-D runs as they are, for the
+    whole hopper when the run was a sector)."""
+    w = full_rate(r)[0]
     d = r["case"]["geometry"].get("depth_m")
     return None if w is None else (w * SLAB_DEPTH_M / d if d else w)
 
 
+def seed_runs(runs, prefix):
+    """The runs ``prefix_s<k>`` (k an integer) in seed order."""
+    names = sorted((int(n[len(prefix) + 2:]), n) for n in runs
+                   if n.startswith(prefix + "_s") and n[len(prefix) + 2:].isdigit())
+    return [runs[n] for _, n in names]
+
+
 def ours(runs, prefix):
-    """Mean and 95% half-width over the seeds ``prefix_s<k>``; (mean, ci95, n, how)."""
-    seeds = [r for name, r in runs.items() if name.startswith(prefix + "_s") and name[len(prefix) + 2:].isdigit()]
-    vals = [r["mass_flow_rate_kg_s"] for r in seeds if r.get("mass_flow_rate_kg_s") is not None]
-    if not vals:
+    """Mean and 95% half-width over the seeds ``prefix_s<k>`` (the whole hopper's rate); (mean, ci95, n, how)."""
+    seeds = [r for r in seed_runs(runs, prefix) if full_rate(r)[0] is not None]
+    if not seeds:
         return None
+    vals = [full_rate(r)[0] for r in seeds]
     if len(vals) >= 2:
         s = seed_stats(vals)
         return s.mean, s.ci95, len(vals), f"t over {len(vals)} seeds"
-    r = seeds[0]
-    lo, hi = r["mass_flow_rate_ci95_kg_s"]
+    lo, hi = full_rate(seeds[0])[1]
     w = vals[0]
     half = math.hypot(0.5 * (hi - lo), 1.96 * SEED_RSD * w)
     return w, half, 1, "1 seed: slope interval + 2.2 % seed scatter"
+
+
+def pyramid_runs_markdown(runs, lab_means) -> tuple[str, list]:
+    """The 3-D as-built runs (``pyramid_<walls>_s<k>``): beads, sector, whole-hopper rate with its slope interval,
+    regime verdict, stop reason, wall time and speed; then rough / smooth against the lab's. ``lab_means``:
+    {walls: (mean, 95% half-width)} of Table 9."""
+    out = ["| run | beads (full hopper / simulated) | sector | rate, whole hopper (kg/s, slope 95%) | regime | "
+           "stop | wall time (h) | M particle-steps/s |", "|---|---|---|---|---|---|---|---|"]
+    rows = []
+    for walls in ("smooth", "rough"):
+        for i, r in enumerate(seed_runs(runs, f"pyramid_{walls}"), 1):
+            w, ci = full_rate(r)
+            sec = r.get("sector") or {}
+            n_full = r.get("full_hopper_n_particles") or r.get("n_particles")
+            reg = (r.get("regime") or {}).get("verdict")
+            ps = r.get("particle_steps_per_s")
+            out.append(f"| pyramid_{walls}_s{i} | {n_full:,} / {r.get('n_particles'):,} | "
+                       f"{'%g deg (x %d)' % (sec['sector_deg'], sec['sectors']) if sec else 'full'} | "
+                       f"{fmt(w)} [{fmt(ci[0])}, {fmt(ci[1])}] | {reg} | {r.get('stop_reason')} | "
+                       f"{r['wall_time_s'] / 3600:.2f} | {'n/a' if ps is None else f'{ps / 1e6:.2f}'} |")
+            rows.append({"run": f"pyramid_{walls}_s{i}", "rate": w, "ci95": ci, "regime": reg,
+                         "wall_time_s": r["wall_time_s"], "n_full": n_full, "sector": sec or None})
+    sm, ro = ours(runs, "pyramid_smooth"), ours(runs, "pyramid_rough")
+    if sm and ro:
+        ratio = ro[0] / sm[0]
+        half = ratio * math.hypot(sm[1] / sm[0], ro[1] / ro[0])
+        (ls, lsh), (lr, lrh) = lab_means["smooth"], lab_means["rough"]
+        lab_ratio = lr / ls
+        out += ["", f"rough / smooth (3-D as built): ours **{ratio:.3f} ± {half:.3f}** (95%, the two intervals "
+                    f"combined); lab (Table 9) {lab_ratio:.3f} ± {lab_ratio * math.hypot(lsh / ls, lrh / lr):.3f}: rough "
+                    f"{'faster' if ratio - half > 1 else ('slower' if ratio + half < 1 else 'not distinguishable')} "
+                    f"than smooth in ours"]
+    return "\n".join(out) + "\n", rows
 
 
 def fmt(x, half=None, d=3):
@@ -154,18 +208,21 @@ def main(argv=None) -> int:
     lines = ["| lab row | ours: slab model | ours (kg/s, 95%) | lab (kg/s, 95%) | ours/lab | thesis LIGGGHTS / EDEM "
              "(friction set pp/pw, rolling pp/pw: kg/s) |", "|---|---|---|---|---|---|"]
     table = []
+    lab_means = {}
     for (geom, walls), lab_runs in sorted(lab.items()):
         lm, lci, ln = lab_stats(lab_runs)
+        if geom == "pyramid3d":
+            lab_means[walls] = (lm, lci)
         peers = "; ".join(f"{k[1]} T{k[0]} {k[2]} {k[4]}/{k[5]}, μr {k[6]}/{k[7]}: {peer_rate(rows, k):.3f}"
                           for k in PEERS[(geom, walls)] if peer_rate(rows, k) is not None)
-        models = [("plates", "plates (15.98 mm, glass)"), ("periodic", "periodic depth")] if geom == "quasi3d" \
-            else [(None, "3-D as built")]
-        for depth, label in models:
-            o = ours(runs, f"{walls}_{depth}") if depth else None
+        models = [(f"{walls}_plates", "plates (15.98 mm, glass)"), (f"{walls}_periodic", "periodic depth")] \
+            if geom == "quasi3d" else [(f"pyramid_{walls}", "3-D as built (180° sector x 2)")]
+        for prefix, label in models:
+            o = ours(runs, prefix)
             ratio = None if o is None else o[0] / lm
             row_name = f"{'slab' if geom == 'quasi3d' else 'pyramid'} {walls} (Table {'4' if geom == 'quasi3d' else '9'})"
             if o is None:
-                txt = "**not run**" + (" (53,400 beads; after issue 16)" if not depth else "")
+                txt = "**not run**" + (" (53,400 beads)" if geom != "quasi3d" else "")
                 lines.append(f"| {row_name} | {label} | {txt} | {fmt(lm, lci)} (n = {ln}) | – | {peers} |")
             else:
                 flag = "" if abs(ratio - 1) <= 0.10 else " (**miss**)"
@@ -199,10 +256,13 @@ def main(argv=None) -> int:
                     f"{'n/a' if ch is None else f'{100 * ch:+.1f} %'} |")
         srows.append({"run": name, "overrides": diffs, "rate": w, "base": wb, "change": ch})
     lines += sens
+    pyr_md, pyr_rows = pyramid_runs_markdown(runs, lab_means)
+    lines += ["", "3-D as built (`pyramid_<walls>_s<k>`: the lab pyramid cases, one 180 deg sector, x 2):",
+              "", pyr_md]
     text = "\n".join(lines) + "\n"
     paths = out_paths("lab-prediction", False)
     runfolder.write_json_atomic(paths["json"], {"meta": meta, "runs_folder": str(a.runs), "table": table,
-                                                "sensitivities": srows})
+                                                "sensitivities": srows, "pyramid_runs": pyr_rows})
     runfolder.write_text_atomic(paths["md"], f"# Predicting the lab (issue 18)\n\nRuns: `{a.runs}`\n\n" + text)
     print(text)
     return 0

@@ -55,14 +55,16 @@ def test_square_sector_angles(kind):
 
 
 def test_lab_pyramid_half_sector_loads():
-    """The lab pyramid as built with sector_deg = 180: 26,700 beads simulated of 53,400; its outlet chord (the
-    whole 38.1 mm side, 5.4 d) draws no warning, while a quarter (3.85 d) warns of the measured rate bias."""
+    """The lab pyramid as built is simulated as one 180 deg sector (its case files): 26,700 beads of 53,400; its
+    outlet chord (the whole 38.1 mm side, 5.4 d) draws no warning, while a quarter (3.85 d) warns of the measured
+    rate bias."""
     from workbench.build.geometry import build_hopper
     from workbench.case import load_case
 
     lab = ROOT / "cases" / "lab" / "lab_pyramid_asbuilt_smooth.toml"
-    half = load_case(lab, overrides=["geometry.sector_deg=180"])
-    assert half.sector_particles == 26700
+    half = load_case(lab)
+    assert half.geometry["sector_deg"] == 180.0 and half.sector_particles == 26700
+    assert load_case(ROOT / "cases" / "lab" / "lab_pyramid_asbuilt_rough.toml").sector_count == 2
     assert not build_hopper(half).warnings
     quarter = build_hopper(load_case(lab, overrides=["geometry.sector_deg=90"]))
     assert any("chord of the outlet rim is 3.85 particle diameters" in w for w in quarter.warnings)
