@@ -87,6 +87,15 @@ def test_square_walls_map_onto_themselves(kind):
         assert sec.n == round(360 / deg) and sec.axis_xy_m == (0.05, 0.05)
         for mesh in (full.walls, full.valve):
             assert sector_symmetry_defect(mesh, sec, 1e-3 * 2 * R) is None
+        # the valve and walls are cut the same way (the triangles within reach of the sector): every point of the
+        # sector's share of the outlet lies on the cut valve
+        rng = np.random.default_rng(3)
+        pts = np.column_stack([rng.uniform(0.03, 0.07, (4000, 2)), np.zeros(4000)])
+        pts = pts[sec.image_index(pts) == 0]
+        from workbench.build.internals import near_distance
+
+        assert len(pts) > 500 and np.all(near_distance(pts, np.asarray(hop.valve.triangles), 1e-3) < 1e-12)
+        assert len(hop.walls.faces) <= len(full.walls.faces)
     for n in (3, 8):
         sec = Sector(n, (0.05, 0.05))
         dist, _ = sector_symmetry_defect(full.walls, sec, 1e-3 * 2 * R)
