@@ -72,13 +72,29 @@ def lab_stats(runs_):
     return s.mean, s.ci95, len(vals)
 
 
-def peer_rate(rows, key):
+def peer_row(rows, key):
+    """The thesis_rates.csv row of a PEERS key, or None."""
     t, src, model, rolling, mpp, mpw, rpp, rpw = key
     for r in rows:
         if (r["table"], r["source"], r["contact_model"], r["rolling_model"], r["mu_pp"], r["mu_pw"], r["mur_pp"],
                 r["mur_pw"]) == (t, src, model, rolling, mpp, mpw, rpp, rpw):
-            return float(r["rate_kg_s"])
+            return r
     return None
+
+
+def peer_rate(rows, key):
+    r = peer_row(rows, key)
+    return None if r is None else float(r["rate_kg_s"])
+
+
+def peer_text(rows, key) -> str:
+    """'LIGGGHTS T10 hooke 0.122/0.236, μr 0.122/0.236: 0.500' (+ ' (as built)' / ' (20.2°, 31.8 mm)' for the
+    pyramid: Table 10's rows are the thesis' simulated geometry except the one marked as built)."""
+    r = peer_row(rows, key)
+    txt = f"{key[1]} T{key[0]} {key[2]} {key[4]}/{key[5]}, μr {key[6]}/{key[7]}: {float(r['rate_kg_s']):.3f}"
+    if r["geometry"] == "pyramid3d":
+        txt += " (as built)" if "as-built" in r["note"] else " (20.2°, 31.8 mm)"
+    return txt
 
 
 def load_runs(folder: Path):
@@ -213,8 +229,7 @@ def main(argv=None) -> int:
         lm, lci, ln = lab_stats(lab_runs)
         if geom == "pyramid3d":
             lab_means[walls] = (lm, lci)
-        peers = "; ".join(f"{k[1]} T{k[0]} {k[2]} {k[4]}/{k[5]}, μr {k[6]}/{k[7]}: {peer_rate(rows, k):.3f}"
-                          for k in PEERS[(geom, walls)] if peer_rate(rows, k) is not None)
+        peers = "; ".join(peer_text(rows, k) for k in PEERS[(geom, walls)] if peer_row(rows, k) is not None)
         models = [(f"{walls}_plates", "plates (15.98 mm, glass)"), (f"{walls}_periodic", "periodic depth")] \
             if geom == "quasi3d" else [(f"pyramid_{walls}", "3-D as built (180° sector x 2)")]
         for prefix, label in models:
