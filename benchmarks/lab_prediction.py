@@ -174,9 +174,11 @@ def pyramid_runs_markdown(runs, lab_means) -> tuple[str, list]:
         (ls, lsh), (lr, lrh) = lab_means["smooth"], lab_means["rough"]
         lab_ratio = lr / ls
         out += ["", f"rough / smooth (3-D as built): ours **{ratio:.3f} ± {half:.3f}** (95%, the two intervals "
-                    f"combined); lab (Table 9) {lab_ratio:.3f} ± {lab_ratio * math.hypot(lsh / ls, lrh / lr):.3f}: rough "
-                    f"{'faster' if ratio - half > 1 else ('slower' if ratio + half < 1 else 'not distinguishable')} "
-                    f"than smooth in ours"]
+                    f"combined); lab (Table 9) {lab_ratio:.3f} ± {lab_ratio * math.hypot(lsh / ls, lrh / lr):.3f}: in ours "
+                    + ("rough is faster than smooth" if ratio - half > 1 else
+                       ("rough is slower than smooth" if ratio + half < 1 else
+                        "rough and smooth are not distinguishable"))
+                    + ("; the lab's ratio is outside our interval" if abs(lab_ratio - ratio) > half else "")]
     return "\n".join(out) + "\n", rows
 
 

@@ -47,6 +47,18 @@ BASE = {
         "particles": {"count": 3000, "diameter_m": 0.005, "mu": 0.3, "mu_roll": 0.05},
         "walls": {"mu": 0.3, "mu_roll": 0.05},
     },
+    # the lab pyramid's materials and outlet (cases/lab/lab_pyramid_asbuilt_smooth.toml: 7 mm glass, mu 0.122,
+    # steel walls 0.364, mu_r 0.05, softened E, dt 5e-5 s; 38.1 mm = 5.44 d), 3,000 beads in a 0.14 m pyramid:
+    # is the half sector the lab runs use unbiased at the lab's outlet chord? (--geometries pyramid_lab --n 2)
+    "pyramid_lab": {
+        "geometry": {"kind": "pyramid", "half_angle_deg": 18.0, "outlet_m": 0.0381, "top_width_m": 0.14,
+                     "bin_height_m": 0.05},
+        "particles": {"count": 3000, "diameter_m": 0.007, "density_kg_m3": 2500.0, "youngs_modulus_pa": 1.1e6,
+                      "poisson_ratio": 0.25, "restitution": 0.9, "mu": 0.122, "mu_roll": 0.05},
+        "walls": {"youngs_modulus_pa": 2.16e6, "poisson_ratio": 0.3, "restitution": 0.5, "mu": 0.364,
+                  "mu_roll": 0.05},
+        "time": {"dt_s": 5e-5},
+    },
     "bin_flat": {
         "geometry": {"kind": "bin_cylinder", "half_angle_deg": 90.0, "outlet_m": 0.04, "top_width_m": 0.1,
                      "bin_height_m": 0.12, "segments": 48},
