@@ -24,7 +24,7 @@ from dem.contact import (BLOCK, MODEL_HERTZ, NROWS, ROLL_CDT, ROLL_EPSD, cdt_blo
                          epsd_torque, finish_block, geometry_block, hertz_block, hertz_coefficients, hooke_block,
                          hooke_coefficients, sjkr_block, sjkr_pair, sjkr_wall, tangential_history,
                          tangential_history_block)
-from dem.integrate import drift_record, kick_drift_one
+from dem.integrate import drift_fold, drift_record, kick_drift_one
 from dem.neighbors import CODE_MASK, ENTRY_MASK, ENTRY_SHIFT, STORED_BIT
 from dem.walls import behind_face, closest_point_on_triangle, feature_is_covered, feature_is_owned
 
@@ -692,17 +692,8 @@ def walls_reduce_kick(bounds, x, v, w, f, tq, radius, mass, inertia, mat, alive,
             if fuse:  # the next step's first half kick and drift while the row is in cache
                 d, e0, e1, e2 = kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z,
                                                remove_z, time_s, dt)
-                if d < 0.0:
-                    kd_removed += 1.0
-                else:
-                    if d > kd_dmax:
-                        kd_dmax = d
-                    lo0 = min(lo0, e0)
-                    lo1 = min(lo1, e1)
-                    lo2 = min(lo2, e2)
-                    hi0 = max(hi0, e0)
-                    hi1 = max(hi1, e1)
-                    hi2 = max(hi2, e2)
+                kd_dmax, kd_removed, lo0, lo1, lo2, hi0, hi1, hi2 = drift_fold(d, e0, e1, e2, kd_dmax, kd_removed,
+                                                                               lo0, lo1, lo2, hi0, hi1, hi2)
         if fuse:
             drift_record(kd_out, t, kd_dmax, kd_removed, lo0, lo1, lo2, hi0, hi1, hi2)
         for mm in range(mesh_force.shape[1]):

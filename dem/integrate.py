@@ -61,6 +61,16 @@ KD_COLS = 8
 
 
 @njit(inline="always", **NJIT)
+def drift_fold(d, e0, e1, e2, dmax, removed, lo0, lo1, lo2, hi0, hi1, hi2):
+    """One particle's :func:`kick_drift_one` result (d, e0, e1, e2) folded into a thread's running drift summary
+    (max squared displacement, removed count, per-axis min and max displacement): returns the updated eight."""
+    if d < 0.0:
+        return dmax, removed + 1.0, lo0, lo1, lo2, hi0, hi1, hi2
+    return (d if d > dmax else dmax), removed, min(lo0, e0), min(lo1, e1), min(lo2, e2), max(hi0, e0), \
+        max(hi1, e1), max(hi2, e2)
+
+
+@njit(inline="always", **NJIT)
 def drift_record(out, t, dmax, removed, lo0, lo1, lo2, hi0, hi1, hi2):
     """Write thread t's drift summary into row t of ``out`` (T, KD_COLS) (see :data:`KD_COLS`)."""
     out[t, 0] = dmax
@@ -95,17 +105,8 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
                 continue
             d, e0, e1, e2 = kick_drift_one(i, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, exit_z,
                                            remove_z, time_s, dt)
-            if d < 0.0:
-                removed += 1.0
-                continue
-            if d > dmax:
-                dmax = d
-            lo0 = min(lo0, e0)
-            lo1 = min(lo1, e1)
-            lo2 = min(lo2, e2)
-            hi0 = max(hi0, e0)
-            hi1 = max(hi1, e1)
-            hi2 = max(hi2, e2)
+            dmax, removed, lo0, lo1, lo2, hi0, hi1, hi2 = drift_fold(d, e0, e1, e2, dmax, removed, lo0, lo1, lo2,
+                                                                     hi0, hi1, hi2)
         drift_record(out, t, dmax, removed, lo0, lo1, lo2, hi0, hi1, hi2)
 
 

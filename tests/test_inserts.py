@@ -255,9 +255,6 @@ def _hertz_overlap(m, E=1.1e6, E_wall=2.16e6, nu=0.25, nu_w=0.3, r=0.5 * D_BEAD,
 
 @pytest.mark.parametrize("where", ["tube", "plate"])
 def test_a_bead_resting_on_a_tube_or_a_plate_feels_one_hertz_contact(where):
-    from dem import Box, ParticleState, Simulation
-    from workbench.build.runner import build_materials
-
     if where == "tube":
         ins = [{"kind": "tube_bank", "tube_diameter_m": 0.02, "horizontal_pitch_m": 0.05, "vertical_pitch_m": 0.04,
                 "first_row_z_m": 0.3}]
@@ -272,19 +269,27 @@ def test_a_bead_resting_on_a_tube_or_a_plate_feels_one_hertz_contact(where):
     else:                 # on the solid ligament between holes: x = 0 lies half a pitch from the hole centres
         top = 0.3
         xyz = [0.0, 0.1 + 0.01, top + r]
-    mats = build_materials(case)
+    counts, delta = _rest_on_internal(case, h, xyz, r, top)
+    assert set(counts[5:]) == {1.0}
+    m = 2500.0 * 4.0 / 3.0 * math.pi * r ** 3
+    assert delta == pytest.approx(_hertz_overlap(m), rel=0.01)
+
+
+def _rest_on_internal(case, h, xyz, r, top):
+    """Drop one bead of radius r [m] (glass, 2500 kg/m^3) at ``xyz`` onto an internal of hopper ``h`` whose top
+    face is at z = ``top`` [m] and let it settle for 0.2 s: (wall-contact counts every 10 ms, its overlap [m])."""
+    from dem import Box, ParticleState, Simulation
+    from workbench.build.runner import build_materials
+
     st = ParticleState.from_spheres([xyz], r, 2500.0)
-    meshes = h.internals.engine_meshes(material=1)
-    sim = Simulation(st, mats, Box(h.box_lo, h.box_hi, h.periodic), meshes, dt_s=2e-5,
-                     gravity_m_s2=(0, 0, -9.81), threads=1, v_char_m_s=0.2)
+    sim = Simulation(st, build_materials(case), Box(h.box_lo, h.box_hi, h.periodic),
+                     h.internals.engine_meshes(material=1), dt_s=2e-5, gravity_m_s2=(0, 0, -9.81), threads=1,
+                     v_char_m_s=0.2)
     counts = []
     for _ in range(20):
         sim.run(int(0.01 / sim.dt))
         counts.append(sim._wall_diag[:, 2].sum())
-    assert set(counts[5:]) == {1.0}
-    m = 2500.0 * 4.0 / 3.0 * math.pi * r ** 3
-    delta = top + r - sim.state.position_m[0, 2]
-    assert delta == pytest.approx(_hertz_overlap(m), rel=0.01)
+    return counts, top + r - sim.state.position_m[0, 2]
 
 
 # ------------------------------------------------------------------------------------------------ a drain
@@ -523,21 +528,12 @@ def test_fill_places_no_bead_inside_a_3d_tube():
 def test_a_bead_resting_on_a_3d_tube_feels_one_hertz_contact():
     """A 5 mm bead on the top face of the axis tube of the 3-D bin (apothem R cos(pi/24) above its axis, halfway
     along it): after it settles, exactly one wall contact and the static Hertz overlap of its weight."""
-    from dem import Box, ParticleState, Simulation
-    from workbench.build.runner import build_materials
 
     case = case_from_dict(pyramid_bin_raw([PYR_BANK], count=10), ROOT)
     h = build_hopper(case)
     r = 0.0025
     top = 0.045 + 0.006 * math.cos(math.pi / 24)
-    st = ParticleState.from_spheres([[0.0503, 0.05, top + r]], r, 2500.0)
-    sim = Simulation(st, build_materials(case), Box(h.box_lo, h.box_hi, h.periodic),
-                     h.internals.engine_meshes(material=1), dt_s=2e-5, gravity_m_s2=(0, 0, -9.81), threads=1,
-                     v_char_m_s=0.2)
-    counts = []
-    for _ in range(20):
-        sim.run(int(0.01 / sim.dt))
-        counts.append(sim._wall_diag[:, 2].sum())
+    counts, delta = _rest_on_internal(case, h, [0.0503, 0.05, top + r], r, top)
     assert set(counts[5:]) == {1.0}
     m = 2500.0 * 4.0 / 3.0 * math.pi * r ** 3
-    assert top + r - sim.state.position_m[0, 2] == pytest.approx(_hertz_overlap(m, r=r), rel=0.01)
+    assert delta == pytest.approx(_hertz_overlap(m, r=r), rel=0.01)
