@@ -25,7 +25,7 @@ from dem.contact import (BLOCK, MODEL_HERTZ, NROWS, ROLL_CDT, ROLL_EPSD, cdt_blo
                          hooke_coefficients, sjkr_block, sjkr_pair, sjkr_wall, tangential_history,
                          tangential_history_block)
 from dem.integrate import drift_fold, drift_record, kick_drift_one
-from dem.neighbors import CODE_MASK, ENTRY_MASK, ENTRY_SHIFT, STORED_BIT
+from dem.neighbors import CODE_MASK, ENTRY_MASK, ENTRY_SHIFT, STORED_BIT, entry_partner
 from dem.walls import behind_face, closest_point_on_triangle, feature_is_covered, feature_is_owned
 
 
@@ -86,6 +86,7 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, n
     """
     nthreads = bounds.shape[0] - 1
     cohesion = kc_tab.max() > 0.0
+    tracked = history or rolling == ROLL_EPSD  # the model keeps springs per entry
     for t in prange(nthreads):
         worst = 0.0
         worst_i = -1.0
@@ -108,7 +109,7 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, n
             ti2 = 0.0
             for k in range(nl_count[i]):
                 e = nl[i, k]
-                j = (e & ENTRY_MASK) >> ENTRY_SHIFT
+                j = entry_partner(e)
                 c = e & CODE_MASK
                 d0 = x[j, 0] + shift[c, 0] - xi0
                 d1 = x[j, 1] + shift[c, 1] - xi1
@@ -123,7 +124,7 @@ def pair_forces_scalar(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, n
                             hist_t[i, k, h] = 0.0
                             hist_r[i, k, h] = 0.0
                     continue
-                if e >= 0 and (history or rolling == ROLL_EPSD):
+                if e >= 0 and tracked:
                     nl[i, k] = e ^ STORED_BIT  # it touches: its springs are written below
                 dist = math.sqrt(dist2)
                 inv = 1.0 / dist
@@ -365,10 +366,9 @@ def _pair_chunk(t, lo, hi, x, v, w, radius, mass, inertia, mat, alive, nl, nl_co
     are unsigned (np.uint64): numba wraps negative signed indices, a compare and select on each of the ~25 array
     accesses per entry that LLVM cannot prove away (-7% for the kernel). Scans the list branch-free (every
     entry is written to the next slot, which advances only when it touches: ~30% of the entries do not, at
-    random, and mispredicted branches cost more than the stores), zeroes the springs of pairs that separate
-    touch, and runs
-    :func:`_fill_block` (the rest of the touching contacts' inputs) and :func:`_pair_block` every BLOCK contacts.
-    Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``,
+    random, and mispredicted branches cost more than the stores), zeroes the springs of pairs that separate,
+    and runs :func:`_fill_block` (the rest of the touching contacts' inputs) and :func:`_pair_block` every BLOCK contacts.
+    Mutates ``fbuf[t]``, ``tbuf[t]``, ``hist_t``, ``hist_r``, the stored-springs flags of rows lo..hi-1 of ``nl``,
     ``diag[t]``, ``cb``, ``ci``."""
     B = BLOCK
     tracked = history or rolling == ROLL_EPSD  # the model keeps springs per entry

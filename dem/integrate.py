@@ -143,9 +143,10 @@ def lists_expired(dmax2, spread2, mesh_disp, skin, relative, walls):
     particles' displacements differ by more than the skin: with ``relative`` the test is the smaller of the
     displacements' bounding-box diagonal and twice the largest displacement <= skin (a bed moving as a whole,
     or in free fall, keeps its list; a bed at rest with one part moving rebuilds after that part moved a full
-    skin); without it (a sector: its ghosts' displacements are rotated copies) twice the largest displacement. The wall list holds every triangle within r_i + skin,
-    so with ``walls`` (any triangle) it expires when a particle and a mesh together moved a skin
-    (``relative``) or half a skin (the conservative rule of a sector)."""
+    skin); without it (a sector: its ghosts' displacements are rotated copies) twice the largest displacement.
+    The wall list holds every triangle within r_i + skin, so with ``walls`` (any triangle) it expires when a
+    particle and a mesh together moved a skin (``relative``) or half a skin (the conservative rule of a
+    sector)."""
     dmax = math.sqrt(dmax2)
     if not math.isfinite(dmax):
         return True
