@@ -29,6 +29,7 @@ from dem.contact import ROLL_EPSD
 from dem.forces import diag_summary, pair_forces, pair_forces_scalar, walls_reduce_kick
 from dem.integrate import drift_summary, kick_drift, lists_expired
 from dem.neighbors import build_pair_list, cell_sort, rebuild_prologue, transfer_history
+from dem.sector import seam_forces
 from dem.walls import build_wall_list
 
 # exact arithmetic (no fastmath): both loops compute the same grid and chunks from the same numbers
@@ -40,7 +41,8 @@ NEED_LIST = 1       # the pair list overflowed during a rebuild: Python grows it
 NEED_WALL_LIST = 2  # the wall list overflowed: Python grows it and finishes the rebuild (pair lists are done)
 BLOWUP = 3          # a per-step bound was exceeded (the step is complete): Python raises via check_bounds
 NONFINITE = 4       # a non-finite position before a rebuild: Python raises "non-finite position"
-NEED_REBUILD = 5    # a rebuild is due after a mesh moved (its triangle grid is rebuilt in Python): Python rebuilds
+NEED_REBUILD = 5    # a rebuild is due after a mesh moved (its triangle grid is rebuilt in Python), or with a sector
+                    # (the wedge's wrap, ghosts and seam list are dem.sector's Python tier): Python rebuilds
 
 # phases to start in
 PH_STEP = 0    # a new step
@@ -136,9 +138,11 @@ def material_flags(mat, radius, mass, inertia):
 
 @njit(**NJIT)
 def forces_and_kick(scalar, bounds, bounds_walls, S, L, WL, WG, tabs, shift, gravity, model, rolling, history,
-                    v_char, dt, kick_dt, BUF, cdt_cap, uniform, mono, fuse, KD):
+                    v_char, dt, kick_dt, BUF, cdt_cap, uniform, mono, fuse, KD, SEC):
     """The force stage of a step (both loops): pair forces over the half list (blocked or ``scalar`` kernel),
-    then the walls, the reduction of the per-thread buffers, gravity and the second half kick with ``kick_dt``
+    a sector's seam contacts (``SEC``: :func:`dem.sector.seam_forces`; :func:`dem.sector.no_sector_tuple`
+    without a sector), then the walls, the reduction of the per-thread buffers, gravity and the second half kick
+    with ``kick_dt``
     (see :func:`dem.forces.pair_forces` and :func:`dem.forces.walls_reduce_kick` for the arrays). ``S`` is the
     particle state tuple (x, v, w, f, tq, radius, mass, inertia, mat, pid, alive, exit_time), ``L`` (nl,
     nl_count, hist_t, hist_r, wh_n, wh_t, wh_r, wh_touch), ``WL`` the wall list, ``WG`` the wall set's arrays,
@@ -157,6 +161,8 @@ def forces_and_kick(scalar, bounds, bounds_walls, S, L, WL, WG, tabs, shift, gra
     else:
         pair_forces(bounds, x, v, w, radius, mass, inertia, mat, alive, nl, nlc, shift, ht, hr, *tabs, model,
                     rolling, history, v_char, dt, fbuf, tbuf, pair_diag, cdt_cap, uniform, mono, cbuf, cibuf)
+    seam_forces(scalar, SEC, shift, tabs, model, rolling, history, v_char, dt, fbuf, tbuf, pair_diag, cdt_cap,
+                uniform, mono, cbuf, cibuf)
     walls_reduce_kick(bounds_walls, x, v, w, f, tq, radius, mass, inertia, mat, alive, fbuf, tbuf, wl_tri, wl_code,
                       wl_count, shift, verts, tris, topo_tris, tri_mesh, edge_nb, vt_start, vt_tris, mesh_active,
                       mesh_vel, mesh_mat, one_sided, wh_n, wh_t, wh_r, wh_touch, *tabs, model, rolling, history,
@@ -350,7 +356,8 @@ def chunk_bounds(nl_count, wl_count, wall_weight, B):
 
 
 @njit(**NJIT)
-def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO, ip, fp, ist, fst, grid_f, grid_i):
+def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO, ip, fp, ist, fst, grid_f, grid_i,
+              SEC):
     """Advance up to ``k_steps`` steps of velocity Verlet with the rebuilds they need, without Python.
 
     Arrays (mutated in place, rows 0..n-1 in use, n = ``ist[I_N]``): ``S`` particle state (x, v, w, f, tq,
@@ -361,7 +368,11 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     the pair tables; ``B`` (pair, wall, even) chunk bounds; ``BUF`` (fbuf, tbuf, pair_diag, wall_diag,
     mesh_force, cbuf, cibuf, kd_out); ``AUX`` (x_ref, wrap, order, logged, lo_hi, tmpf, tmpi); ``LOG`` removal
     log buffers (>= n rows; entry count ``ist[I_LOG]``); ``GEO`` (box lo, hi, length, periodic, shift, gravity).
-    ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry weight]; ``fp`` float64 = [dt [s],
+    ``SEC`` a sector's seam arrays (:meth:`dem.sector.SectorImages.kernel_tuple`, or
+    :func:`dem.sector.no_sector_tuple`). ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry
+    weight, sector]: with a sector every rebuild is Python's (status NEED_REBUILD: the wrap into the wedge, the
+    ghosts and the seam list are :class:`dem.sector.SectorImages`'), the steps between rebuilds are compiled
+    here, and the lists expire by the absolute half-skin rule (:func:`dem.integrate.lists_expired`); ``fp`` float64 = [dt [s],
     exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
     [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.
 
@@ -379,6 +390,7 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     history = ip[2] != 0
     scalar = ip[3] != 0
     wall_weight = ip[4]
+    sector = ip[5] != 0
     dt = fp[0]
     exit_z = fp[1]
     remove_z = fp[2]
@@ -414,11 +426,11 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
             dmax2, removed, spread2 = drift_summary(kd_out)
             if n and removed:
                 nlog = harvest(n, alive, logged, pid, exit_t, v, x, time_s, LOG, nlog)
-            if n and lists_expired(dmax2, spread2, mesh_disp, skin, True, have_tris):
+            if n and lists_expired(dmax2, spread2, mesh_disp, skin, not sector, have_tris):
                 if not math.isfinite(dmax2):
                     status = NONFINITE
                     break
-                if mesh_disp > 0.0 and have_tris:
+                if sector or (mesh_disp > 0.0 and have_tris):
                     status = NEED_REBUILD
                     break
                 n_old = n
@@ -453,7 +465,7 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
         fuse = done + 1 < k_steps
         forces_and_kick(scalar, B[0], B[1], S, (nl, nlc, ht, hr, wh_n, wh_t, wh_r, wh_touch), WL, WG, tabs, shift,
                         gravity, model, rolling, history, v_char, dt, dt, BUFF, cdt_cap, uniform, mono, fuse,
-                        (x_ref, exit_t, exit_z, remove_z, time_s, kd_out))
+                        (x_ref, exit_t, exit_z, remove_z, time_s, kd_out), SEC)
         drifted = fuse
         done += 1
         wp, ww, v2, behind = diag_summary(pair_diag, wall_diag)

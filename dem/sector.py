@@ -485,6 +485,42 @@ def fold_ghosts(fbuf, tbuf, n_real, g, gsrc, gk, gfold, n_img, cos_t, sin_t):
         tbuf[0, s, 2] += t2
 
 
+@njit(**NJIT)
+def seam_forces(scalar, SEC, shift, tabs, model, rolling, history, v_char, dt, fbuf, tbuf, pair_diag, cdt_cap,
+                uniform, mono, cbuf, cibuf):
+    """The seam contacts of one force evaluation, compiled (both loops call it from
+    :func:`dem.loop.forces_and_kick`, right after the real-real pair loop): the ghosts from their sources
+    (:func:`update_ghosts`), the pair kernel on the seam list, the ghosts' forces folded back
+    (:func:`fold_ghosts`) and the seam diagnostics merged (:func:`merge_pair_diag`). ``SEC`` is
+    :meth:`SectorImages.kernel_tuple` (no seam entries: nothing is done). Mutates the ghost rows of the buffers
+    in ``SEC``, the seam springs, ``fbuf``, ``tbuf`` and ``pair_diag``."""
+    (n_entries, n_real, g, X, V, Wv, ALIVE, RAD, MASS, INERTIA, MAT, snl, scount, sht, shr, sbounds, sdiag, gsrc,
+     gk, gfold, n_img, cos_t, sin_t, cx, cy) = SEC
+    if n_entries == 0:
+        return
+    update_ghosts(X, V, Wv, ALIVE, n_real, g, gsrc, gk, cx, cy, cos_t, sin_t)
+    if scalar:
+        pair_forces_scalar(sbounds, X, V, Wv, RAD, MASS, INERTIA, MAT, ALIVE, snl, scount, shift, sht, shr, *tabs,
+                           model, rolling, history, v_char, dt, fbuf, tbuf, sdiag, cdt_cap)
+    else:
+        pair_forces(sbounds, X, V, Wv, RAD, MASS, INERTIA, MAT, ALIVE, snl, scount, shift, sht, shr, *tabs, model,
+                    rolling, history, v_char, dt, fbuf, tbuf, sdiag, cdt_cap, uniform, mono, cbuf, cibuf)
+    fold_ghosts(fbuf, tbuf, n_real, g, gsrc, gk, gfold, n_img, cos_t, sin_t)
+    merge_pair_diag(pair_diag, sdiag)
+
+
+def no_sector_tuple(threads: int):
+    """The ``SEC`` argument of :func:`seam_forces` for a system without a sector (nothing to do; the same
+    types as :meth:`SectorImages.kernel_tuple`, so the force stage compiles once)."""
+    f3 = np.zeros((0, 3))
+    f1 = np.zeros(0)
+    i1 = np.zeros(0, np.int64)
+    h = np.zeros((0, 1, 3))
+    return (0, 0, 0, f3, f3, f3, np.zeros(0, np.bool_), f1, f1, f1, np.zeros(0, np.int32),
+            np.zeros((0, 1), np.int32), i1, h, h, np.zeros(threads + 1, np.int64), np.zeros((threads, 5)), i1, i1,
+            f1, 2, f1, f1, 0.0, 0.0)
+
+
 @njit(cache=True)
 def merge_pair_diag(diag, seam_diag):
     """Fold the seam pair loop's diagnostics (T, 5) into the real-real loop's: max overlap (and its particle),
@@ -545,7 +581,8 @@ class SectorImages:
     """The ghost bookkeeping of one :class:`dem.Simulation` with a :class:`Sector` (the wrapper tier: it owns
     the buffers, the seam list and its histories, and calls the kernels above). The simulation calls
     :meth:`wrap` first in a rebuild, :meth:`rebuild` after the real-real list and its history transfer, and
-    :meth:`pairs` once per force evaluation right after the real-real pair loop."""
+    the compiled :func:`seam_forces` once per force evaluation right after the real-real pair loop (with
+    :meth:`kernel_tuple`)."""
 
     def __init__(self, sim, sector: Sector):
         self.sector = sector
@@ -681,32 +718,18 @@ class SectorImages:
         sim.fbuf[:, n:n + self.g] = 0.0
         sim.tbuf[:, n:n + self.g] = 0.0
         B = self.buffers
-        self._update_args = (B["position_m"], B["velocity_m_s"], B["angular_velocity_rad_s"], B["alive"], n, self.g,
-                             self.gsrc, self.gk, self.cx, self.cy, self.cos_t, self.sin_t)
-        args = (self.bounds, B["position_m"], B["velocity_m_s"], B["angular_velocity_rad_s"], B["radius_m"],
-                B["mass_kg"], B["inertia_kg_m2"], B["material"], B["alive"], self.snl, self.scount, sim.shift,
-                self.sht, self.shr, *sim._tabs, sim._model_i, sim._roll_i, sim.history, sim.v_char, sim.dt, sim.fbuf,
-                sim.tbuf, self.diag, sim._cdt_cap)
-        if sim.pair_kernel == "blocked":
-            self._pair_kernel, self._pair_args = pair_forces, args + (sim._uniform_material, sim._mono,
-                                                                      *sim._pair_scratch)
-        else:
-            self._pair_kernel, self._pair_args = pair_forces_scalar, args
-        self._fold_args = (sim.fbuf, sim.tbuf, n, self.g, self.gsrc, self.gk, self.gfold, self.n_img, self.cos_t,
-                           self.sin_t)
-        self._diag_args = (sim._pair_diag, self.diag)
+        self._kernel_tuple = (int(self.n_entries), n, self.g, B["position_m"], B["velocity_m_s"],
+                              B["angular_velocity_rad_s"], B["alive"], B["radius_m"], B["mass_kg"],
+                              B["inertia_kg_m2"], B["material"], self.snl, self.scount, self.sht, self.shr,
+                              self.bounds, self.diag, self.gsrc, self.gk, self.gfold, int(self.n_img), self.cos_t,
+                              self.sin_t, float(self.cx), float(self.cy))
 
-    # -- per step
-    def pairs(self, sim):
-        """The seam contacts of one force evaluation (call right after the real-real pair loop): ghosts from
-        their sources (:func:`update_ghosts`), the pair loop on the seam list (dem.forces.pair_forces), the
-        ghosts' forces folded back (:func:`fold_ghosts`), the diagnostics merged (:func:`merge_pair_diag`)."""
-        if self.n_entries == 0:
-            return
-        update_ghosts(*self._update_args)
-        self._pair_kernel(*self._pair_args)
-        fold_ghosts(*self._fold_args)
-        merge_pair_diag(*self._diag_args)
+    def kernel_tuple(self):
+        """The ``SEC`` argument of :func:`seam_forces` (packed at each rebuild by :meth:`clear_ghost_rows`: the
+        seam entries' count, the real count n, the ghost count g, the ghost-holding buffers (x, v, w, alive,
+        radius, mass, inertia, material), the seam list and springs, its chunks and diagnostics, the ghosts'
+        sources, images and folds, the rotation tables and the axis)."""
+        return self._kernel_tuple
 
 
-__all__ = ["Sector", "SectorImages", "angular_momentum_z", "triangles_near_wedge", "GHOST_FIELDS"]
+__all__ = ["Sector", "SectorImages", "seam_forces", "no_sector_tuple", "angular_momentum_z", "triangles_near_wedge", "GHOST_FIELDS"]

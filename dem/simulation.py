@@ -23,7 +23,7 @@ from dem.integrate import KD_COLS, drift_summary, energy_terms, kick_drift, list
 from dem.materials import MaterialTable
 from dem.neighbors import (MAX_PARTICLES, build_pair_list, cell_sort, permuted_many, rebuild_prologue, shift_table,
                            transfer_history)
-from dem.sector import Sector, SectorImages
+from dem.sector import Sector, SectorImages, no_sector_tuple
 from dem.state import ParticleState
 from dem.timestep import check_dt, estimate
 from dem.trigger import Periodic, next_fire
@@ -76,8 +76,7 @@ class Simulation:
     a default :class:`dem.guards.EnergyGuard` writer raises a BlowUpError when the total energy grows, as past
     the stability bound; an EnergyGuard instance: that one; False: none; pass False when writers prescribe
     particle velocities, which do work the guard cannot see), ``energy_guard_every`` (its call period in
-    steps, default 100; the guard is then ``sim.energy_guard``), ``loop`` "auto" (default: the compiled loop,
-    or the Python loop with a sector) | "compiled" (the steps between writer / stop / event steps run in one
+    steps, default 100; the guard is then ``sim.energy_guard``), ``loop`` "auto" (default: the compiled loop) | "compiled" (the steps between writer / stop / event steps run in one
     compiled call, :mod:`dem.loop`) | "python" (one Python iteration per step, the reference the compiled loop is
     tested equal to). The compiled loop was opt-in until 2026-12-17: (a) it blew up in the virtual shear cell,
     because the cell's plate writer cached particle rows on the id array's identity, which the compiled loop's
@@ -87,7 +86,7 @@ class Simulation:
     descheduled thread; BENCHMARKS.md section 10),
     ``sector`` (a :class:`dem.sector.Sector`: the particles are one 1/n wedge of an axisymmetric system with
     rotational periodic images across its two cut planes; the box must not be periodic; the meshes are the walls
-    near the wedge, see dem.sector; runs the Python loop: its per-step kernels are not in dem.loop yet).
+    near the wedge, see dem.sector; in the compiled loop its steps are compiled, its rebuilds are Python's).
     """
 
     def __init__(self, state: ParticleState, materials: MaterialTable, box: Box, meshes=(), dt_s=None,
@@ -180,7 +179,7 @@ class Simulation:
             require(not any(box.periodic), "box.periodic with a sector", box.periodic,
                     "(False, False, False) (a sector's images are rotations; periodic boxes are not supported with them)")
         self.sector = sector
-        # "auto" = the compiled loop (a sector runs the Python loop whatever is asked: see run())
+        # "auto" = the compiled loop (with a sector too: its rebuilds return to Python, dem.loop.run_steps)
         self.loop = "compiled" if loop == "auto" else loop
         self._cdt_cap = 1.0 if cdt_limiter else 1e200  # finite 'no cap' (the block law needs min() finite)
         self.shift = shift_table(box.length, np.array(box.periodic))
@@ -216,6 +215,7 @@ class Simulation:
         self._drv = None  # the compiled loop's buffers (allocated at its first call)
         self.fbuf = None
         self._mesh_force = None
+        self._no_sector = no_sector_tuple(self.threads)
         if sector is not None:
             self._sector = SectorImages(self, sector)
         self._rebuild()
@@ -282,7 +282,7 @@ class Simulation:
         if guard is not None:
             guard.run_starting(self)
         done = 0
-        compiled = self.loop == "compiled" and self._sector is None  # a sector: the Python loop (dem.sector)
+        compiled = self.loop == "compiled"
         while done < steps:
             k = 1
             if compiled:
@@ -373,44 +373,22 @@ class Simulation:
         # kick=False: forces only (F(0)); a vanishing, not zero, dt keeps the CDT cap's |w| I / dt finite
         kick_dt = self.dt if kick else 1e-300
         s = self.state
-        if self._sector is None:
-            LP.forces_and_kick(self.pair_kernel == "scalar", self.bounds, self.bounds_walls, self._state_tuple(),
-                               (self.nl, self.nl_count, self.hist_t, self.hist_r, self.wh_n, self.wh_t, self.wh_r,
-                                self.wh_touch), (self.wl_tri, self.wl_code, self.wl_count), self._wall_tuple(),
-                               self._tabs, self.shift, self.gravity, self._model_i, self._roll_i, self.history,
-                               self.v_char, self.dt, kick_dt,
-                               (self.fbuf, self.tbuf, self._pair_diag, self._wall_diag, self._mesh_force,
-                                *self._pair_scratch), self._cdt_cap, self._uniform_material, self._mono, False,
-                               (self.x_ref, s.exit_time_s, self.exit_z, self.remove_z, self.time_s, self._kd_out))
-        else:
-            self._forces_and_kick_sector(kick_dt)
+        LP.forces_and_kick(self.pair_kernel == "scalar", self.bounds, self.bounds_walls, self._state_tuple(),
+                           (self.nl, self.nl_count, self.hist_t, self.hist_r, self.wh_n, self.wh_t, self.wh_r,
+                            self.wh_touch), (self.wl_tri, self.wl_code, self.wl_count), self._wall_tuple(),
+                           self._tabs, self.shift, self.gravity, self._model_i, self._roll_i, self.history,
+                           self.v_char, self.dt, kick_dt,
+                           (self.fbuf, self.tbuf, self._pair_diag, self._wall_diag, self._mesh_force,
+                            *self._pair_scratch), self._cdt_cap, self._uniform_material, self._mono, False,
+                           (self.x_ref, s.exit_time_s, self.exit_z, self.remove_z, self.time_s, self._kd_out),
+                           self._sector_tuple())
         self._check_blowup()
 
-    def _forces_and_kick_sector(self, kick_dt):
-        """The force stage with a sector: the real-real pair loop, the seam contacts (dem.sector: update_ghosts,
-        pair_forces on the seam list, fold_ghosts, merge_pair_diag), then walls_reduce_kick (what
-        dem.loop.forces_and_kick does without a sector, with the seam contacts between its two calls)."""
-        s = self.state
-        W = self.walls
-        args = (self.bounds, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.radius_m, s.mass_kg,
-                s.inertia_kg_m2, s.material, s.alive, self.nl, self.nl_count, self.shift,
-                self.hist_t, self.hist_r, *self._tabs, self._model_i, self._roll_i, self.history, self.v_char,
-                self.dt, self.fbuf, self.tbuf, self._pair_diag, self._cdt_cap)
-        if self.pair_kernel == "blocked":
-            pair_forces(*args, self._uniform_material, self._mono, *self._pair_scratch)
-        else:
-            pair_forces_scalar(*args)
-        # ---- sector seam contacts: between the real-real pair loop and walls_reduce_kick
-        self._sector.pairs(self)
-        walls_reduce_kick(self.bounds_walls, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
-                          s.torque_n_m, s.radius_m, s.mass_kg, s.inertia_kg_m2, s.material, s.alive, self.fbuf,
-                          self.tbuf, self.wl_tri, self.wl_code, self.wl_count, self.shift, W.verts, W.tris,
-                          W.topo_tris, W.tri_mesh, W.edge_nb, W.vt_start, W.vt_tris, W.mesh_active, W.mesh_vel,
-                          W.mesh_mat, W.mesh_one_sided,
-                          self.wh_n, self.wh_t, self.wh_r, self.wh_touch, *self._tabs, self._model_i,
-                          self._roll_i, self.history, self.v_char, kick_dt, self.gravity,
-                          self._wall_diag, self._mesh_force, self._cdt_cap, False, self.x_ref, s.exit_time_s,
-                          self.exit_z, self.remove_z, self.time_s, self._kd_out)
+    def _sector_tuple(self):
+        """The force stage's ``SEC`` argument (dem.sector.seam_forces): the sector's seam arrays, or none."""
+        if self._sector is not None:
+            return self._sector.kernel_tuple()
+        return self._no_sector
 
     def _state_tuple(self):
         s = self.state
@@ -711,10 +689,10 @@ class Simulation:
             (self.x_ref, d["wrap"], d["order"], self._logged, d["lo_hi"], d["tmpf"], d["tmpi"]), d["log"],
             (box.lo, box.hi, box.length, self._periodic, self.shift, self.gravity),
             np.array([self._model_i, self._roll_i, int(self.history), int(self.pair_kernel == "scalar"),
-                      self.wall_entry_weight], np.int64),
+                      self.wall_entry_weight, int(self._sector is not None)], np.int64),
             np.array([self.dt, self.exit_z, self.remove_z, self.skin, 2.0 * self.r_max + self.skin,
                       self.max_overlap_fraction, self.max_speed, self.v_char, self._cdt_cap]),
-            ist, fst, self._grid_f, self._grid_i)
+            ist, fst, self._grid_f, self._grid_i, self._sector_tuple())
         # back to the Python side: counters, the removal log, the swapped lists, the compacted arrays
         self.step = int(ist[LP.I_STEP])
         self.time_s = float(fst[LP.F_TIME])

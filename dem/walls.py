@@ -42,8 +42,10 @@ class Mesh:
     one_sided: bool = False
 
     def __post_init__(self):
-        self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
-        self.triangles = np.ascontiguousarray(self.triangles, dtype=np.int64)
+        # own copies: move_mesh translates a mesh's vertices in place, which must not move the caller's array
+        # (or another mesh built from the same one)
+        self.vertices = np.array(self.vertices, dtype=np.float64, order="C")
+        self.triangles = np.array(self.triangles, dtype=np.int64, order="C")
         if self.vertices.ndim != 2 or self.vertices.shape[1] != 3 or len(self.vertices) == 0:
             raise DEMInputError(f"mesh '{self.name}' vertices have shape {self.vertices.shape}: allowed (V>0, 3)")
         if self.triangles.ndim != 2 or self.triangles.shape[1] != 3 or len(self.triangles) == 0:

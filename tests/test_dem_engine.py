@@ -251,6 +251,24 @@ def test_mesh_force_is_the_weight_of_a_resting_bead():
     assert abs(F[0]) < 1e-6 * w and abs(F[1]) < 1e-6 * w
 
 
+def test_moving_a_mesh_moves_only_that_mesh():
+    """move_mesh translates the named wall only: the caller's vertex array and another mesh built from the same
+    array stay where they were (a Mesh owns copies of its arrays; they were once shared, so one test's lowered
+    floor moved the next run's floor and a side wall sharing the vertex array)."""
+    V = np.array([[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    floor, other = Mesh(V, F, material=1, name="floor"), Mesh(V, F, material=1, name="other")
+    st = ParticleState.from_spheres([[0.05, 0.05, 0.05]], R_BEAD, RHO_GLASS)
+    sim = Simulation(st, materials(), Box([0, 0, -0.1], [0.1, 0.1, 0.1], (True, True, False)), [floor, other],
+                     dt_s=1e-5)
+    sim.move_mesh("floor", (0.0, 0.0, -0.01))
+    assert np.array_equal(V[:, 2], np.zeros(4)) and np.array_equal(other.vertices[:, 2], np.zeros(4))
+    assert np.allclose(floor.vertices[:, 2], -0.01, rtol=0, atol=1e-15)
+    W = sim.walls
+    assert np.allclose(W.verts[W.vert_offset[0]:W.vert_offset[1], 2], -0.01, atol=1e-15)
+    assert np.array_equal(W.verts[W.vert_offset[1]:W.vert_offset[2], 2], np.zeros(4))
+
+
 def test_elastic_energy_matches_naive_hertz_potential():
     """``Simulation.elastic_energy_j`` (accumulated in the pair loop) equals the brute-force Hertz potential
     sum 8/15 E* sqrt(R*) delta^(5/2) (Johnson, Contact Mechanics, 1985, Eq. 4.23 integrated) within 1e-9, and

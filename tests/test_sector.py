@@ -13,9 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from dem import Box, DEMInputError, Mesh, ParticleState, Simulation
+from dem import Box, DEMInputError, Mesh, On, ParticleState, Periodic, Simulation
 from dem.sector import Sector, angular_momentum_z, triangles_near_wedge
-from dem_fixtures import materials
+from dem_fixtures import history_by_ids, materials
 
 R = 0.004  # m
 
@@ -439,3 +439,80 @@ def test_particles_meeting_at_the_axis_see_their_own_images(n_img):
     np.testing.assert_allclose(xs, xf, rtol=0, atol=1e-10)
     np.testing.assert_allclose(vs, vf, rtol=0, atol=1e-8)
     np.testing.assert_allclose(ws, wf, rtol=0, atol=1e-5)
+
+
+def _seam_springs(sim):
+    """The seam list's springs {(row id, source id of the ghost, image k): (tangential [m], EPSD [N m])} of the
+    touching seam contacts."""
+    from dem.neighbors import entry_partners
+
+    sec, s = sim._sector, sim.state
+    X, rad = sec.buffers["position_m"], sec.buffers["radius_m"]
+    out = {}
+    for i in range(s.n):
+        for k in range(sec.scount[i]):
+            j = int(entry_partners(sec.snl[i, k]))
+            if np.linalg.norm(X[j] - X[i]) >= rad[i] + rad[j]:
+                continue
+            q = j - s.n
+            out[(int(s.particle_id[i]), int(s.particle_id[sec.gsrc[q]]), int(sec.gk[q]))] = (
+                sec.sht[i, k].copy(), sec.shr[i, k].copy())
+    return out
+
+
+@pytest.mark.parametrize("n_img,rolling", [(4, "cdt"), (6, "epsd")])
+def test_compiled_loop_equals_python_loop_with_a_sector(n_img, rolling):
+    """A frictional gas falling in a wedge of a cylinder onto a floor that is lowered 0.1 mm (a moved mesh) and
+    then switched off (the beads leave through the open bottom): the compiled loop, whose steps between
+    rebuilds run compiled with the seam contacts (dem.sector.seam_forces) and whose rebuilds return to Python,
+    reproduces the Python loop to round-off: positions 1e-12 m, velocities 1e-9 m/s, spins, the real-real and
+    the seam springs, the removal log, wraps, rebuilds and the writers' calls."""
+    sec = Sector(n_img, (0.0, 0.0))
+    V, F = _cylinder_mesh(side=True)
+    keep = triangles_near_wedge(V, F, sec, 3 * R)
+    floor_tris = np.abs(V[F][:, :, 2]).max(axis=1) < 1e-12
+    mats = materials(E=1e7, e=0.3, mu=0.3, mu_r=0.1, mu_wall=0.3, mu_r_wall=0.1)
+    x, v, w = _gas_in_wedge(sec, 100 // n_img, seed=11 + n_img)
+    v *= 0.3  # the beads settle into a layer on the floor (contacts across the seam) before it opens
+    res = []
+    for loop in ("python", "compiled"):
+        side = Mesh(V, F[keep & ~floor_tris], material=1, name="side")
+        floor = Mesh(V, F[keep & floor_tris], material=1, name="floor")
+        st = ParticleState.from_spheres(x, R, 2500.0, velocity_m_s=v, angular_velocity_rad_s=w)
+        sim = Simulation(st, mats, Box([-0.1, -0.1, -0.05], [0.1, 0.1, 0.1]), [side, floor], dt_s=2e-5,
+                         rolling=rolling, threads=1, sector=sec, loop=loop, exit_plane_z_m=0.0,
+                         remove_below_z_m=-0.01, energy_guard=False)
+        sim._nl_cap = 2  # the lists outgrow their capacity during the run
+        seen = []
+        sim.add_writer(lambda s: seen.append((s.step, s.n_alive(), len(_seam_springs(s)))), Periodic(41, phase=3))
+        sim.add_writer(lambda s: s.move_mesh("floor", (0.0, 0.0, -1e-4)), On(500))
+        sim.add_writer(lambda s: s.set_mesh_active("floor", False), On(1500))
+        sim.run(1400)
+        mid = (_by_id(sim, len(x)), history_by_ids(sim), _seam_springs(sim))
+        sim.run(3000)
+        o = np.argsort(sim.state.particle_id)
+        res.append(dict(sim=sim, seen=seen, mid=mid, ids=sim.state.particle_id[o], x=sim.state.position_m[o],
+                        v=sim.state.velocity_m_s[o], w=sim.state.angular_velocity_rad_s[o],
+                        removed=sim.removed.arrays(), hist=history_by_ids(sim), seam=_seam_springs(sim)))
+    a, b = res
+    assert a["seen"] == b["seen"]
+    for p, q in zip(a["mid"][0], b["mid"][0]):
+        np.testing.assert_allclose(p, q, rtol=0, atol=1e-9)
+    for ha, hb in ((a["mid"][1], b["mid"][1]), (a["mid"][2], b["mid"][2]), (a["hist"], b["hist"]),
+                   (a["seam"], b["seam"])):
+        assert set(ha) == set(hb)
+        for key in ha:
+            np.testing.assert_allclose(ha[key][0], hb[key][0], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(ha[key][1], hb[key][1], rtol=0, atol=1e-12)
+    assert np.array_equal(a["ids"], b["ids"])
+    np.testing.assert_allclose(a["x"], b["x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["v"], b["v"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a["w"], b["w"], rtol=0, atol=1e-6)
+    for ra, rb in zip(a["removed"], b["removed"]):
+        np.testing.assert_allclose(ra, rb, rtol=0, atol=1e-9)
+    sa, sb = a["sim"], b["sim"]
+    assert (sa.step, sa.n_rebuilds, sa.particle_steps, sa._sector.wrapped) == (
+        sb.step, sb.n_rebuilds, sb.particle_steps, sb._sector.wrapped)
+    # the scene did what it is meant to: seam contacts with springs, wraps, rebuilds, removals
+    assert sum(c for _, _, c in a["seen"]) >= 5
+    assert sa._sector.wrapped > 3 and sa.n_rebuilds > 30 and len(a["removed"][0]) > len(x) // 4
