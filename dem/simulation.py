@@ -17,7 +17,7 @@ from dem import contact as C
 from dem.box import Box
 from dem.errors import DEMInputError, require
 from dem import loop as LP
-from dem.forces import pair_buffers, pair_forces, pair_forces_scalar, walls_reduce_kick
+from dem.forces import pair_buffers
 from dem.guards import EnergyGuard, check_bounds, raise_blowup
 from dem.integrate import KD_COLS, drift_summary, energy_terms, kick_drift, lists_expired
 from dem.materials import MaterialTable
