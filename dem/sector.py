@@ -43,7 +43,7 @@ from dem.config import NJIT, NJIT_PARALLEL
 from dem.contact import ROLL_EPSD
 from dem.forces import pair_forces, pair_forces_scalar, take_rows
 from dem.errors import require
-from dem.neighbors import ENTRY_SHIFT, entry_partner, mark_stored
+from dem.neighbors import ENTRY_SHIFT, STORED_BIT, entry_partner
 
 NO_SHIFT_CODE = 13  # image code of the zero translation (dem.neighbors.shift_table)
 
@@ -389,7 +389,9 @@ def history_table(old_nl, old_count, old_ht, old_hr, old_snl, old_scount, old_sh
 
 
 @njit(**NJIT)
-def _lookup_into(keys, vals, pa, pb, k, n_img, cos_t, sin_t, pid_span, ht, hr, i, e_k):
+def _lookup_into(keys, vals, pa, pb, k, n_img, cos_t, sin_t, pid_span, ht, hr, nl, i, e_k):
+    """Entry ``e_k`` of row ``i``: its history from the table (zero when absent), and the entry's stored-springs
+    flag (dem.neighbors.STORED_BIT) set when the history is non-zero. Mutates ``ht``, ``hr``, ``nl``."""
     cpa, cpb, kc, swapped = _canonical(pa, pb, k, n_img)
     key = (cpa * pid_span + cpb) * n_img + kc
     p = np.searchsorted(keys, key)
@@ -412,6 +414,8 @@ def _lookup_into(keys, vals, pa, pb, k, n_img, cos_t, sin_t, pid_span, ht, hr, i
     hr[i, e_k, 0] = q0
     hr[i, e_k, 1] = q1
     hr[i, e_k, 2] = q2
+    if nl[i, e_k] >= 0 and (s0 != 0.0 or s1 != 0.0 or s2 != 0.0 or q0 != 0.0 or q1 != 0.0 or q2 != 0.0):
+        nl[i, e_k] = nl[i, e_k] ^ STORED_BIT
 
 
 @njit(**NJIT)
@@ -419,8 +423,9 @@ def history_lookup(keys, vals, nl, nl_count, ht, hr, snl, scount, sht, shr, n_re
                    sin_t, pid_span):
     """Fill the histories the table holds: every new seam entry, and every new real-real entry of a particle
     that wrapped at this rebuild (``wk`` in new order; :func:`dem.neighbors.transfer_history` matched those by
-    index, which is right only without a wrap). Entries not found start from zero. Mutates ``ht``, ``hr``,
-    ``sht``, ``shr``."""
+    index, which is right only without a wrap). Entries not found start from zero; an entry given a non-zero
+    history gets its stored-springs flag (dem.neighbors.STORED_BIT). Mutates ``ht``, ``hr``, ``sht``, ``shr``
+    and the flags in ``nl``, ``snl``."""
     any_wrap = False
     for i in range(wk.shape[0]):
         if wk[i] != 0:
@@ -430,11 +435,12 @@ def history_lookup(keys, vals, nl, nl_count, ht, hr, snl, scount, sht, shr, n_re
         for e_k in range(nl_count[i]):
             j = entry_partner(nl[i, e_k])
             if wk[i] != 0 or wk[j] != 0:
-                _lookup_into(keys, vals, pid[i], pid[j], 0, n_img, cos_t, sin_t, pid_span, ht, hr, i, e_k)
+                _lookup_into(keys, vals, pid[i], pid[j], 0, n_img, cos_t, sin_t, pid_span, ht, hr, nl, i, e_k)
     for i in range(scount.shape[0]):
         for e_k in range(scount[i]):
             q = entry_partner(snl[i, e_k]) - n_real
-            _lookup_into(keys, vals, pid[i], pid[gsrc[q]], gk[q], n_img, cos_t, sin_t, pid_span, sht, shr, i, e_k)
+            _lookup_into(keys, vals, pid[i], pid[gsrc[q]], gk[q], n_img, cos_t, sin_t, pid_span, sht, shr, snl, i,
+                         e_k)
 
 
 # ------------------------------------------------------------------------------------------ per-step kernels
@@ -695,9 +701,6 @@ class SectorImages:
             history_lookup(keys, vals, sim.nl, sim.nl_count, sim.hist_t, sim.hist_r, snl, scount, self.sht, self.shr, n,
                            self.gsrc, self.gk, wk, s.particle_id, self.n_img, self.cos_t, self.sin_t, self.pid_span)
             self.table = None
-            # the lookup wrote springs the pair loop must read: flag their entries (dem.neighbors.STORED_BIT)
-            mark_stored(sim.nl, sim.nl_count, sim.hist_t, sim.hist_r)
-            mark_stored(snl, scount, self.sht, self.shr)
         self.n_entries = int(scount.sum())
         T = sim.threads
         work = scount + 1
