@@ -8,7 +8,8 @@ depend on the bed height (Beverloo; measured: the 3,000-bead pyramid ``pyramid_l
 0.96 kg/s, the 53,400-bead half sector x 2 at 1.00 kg/s), so the sensitivities are run on that stand-in: the base
 (the lab-consistent set: mu_r 0.05 on every contact, steel walls mu 0.364, E softened to 1.1 / 2.16 MPa, dt 5e-5 s)
 and one change at a time — sandpaper walls (mu 0.799), mu_r = mu (the thesis' choice: 0.122 between beads, the
-wall's mu on walls), no rolling friction, E x 10 (dt 2e-5 s), and sandpaper walls with mu_r = mu. Each run is a
+wall's mu on walls), no rolling friction, E x 10 (dt 2e-5 s), sandpaper walls with mu_r = mu, and bead mu_r 0.2 and
+0.3 (walls 0.364: how much rolling friction brings the rate down to the lab's). Each run is a
 full drain to empty on one thread (``--workers`` processes at once); rate = the load-cell slope of the whole
 pyramid. Prints and writes a Markdown report with the change against the base (mean over seeds, with the seeds'
 standard error) and the rough / smooth ratio for both rolling settings (the lab: 1.18).
@@ -39,6 +40,9 @@ VARIANTS = {
     "E_x10": {"particles": {"youngs_modulus_pa": 1.1e7}, "walls": {"youngs_modulus_pa": 2.16e7},
               "time": {"dt_s": 2e-5}},
     "rough_walls_mu_r_eq_mu": {"particles": {"mu_roll": 0.122}, "walls": {"mu": 0.799, "mu_roll": 0.799}},
+    # how much rolling friction the 3-D rate needs to come down to the lab's (beyond the zero-repose bound 0.05)
+    "mu_r_02": {"particles": {"mu_roll": 0.2}, "walls": {"mu_roll": 0.364}},
+    "mu_r_03": {"particles": {"mu_roll": 0.3}, "walls": {"mu_roll": 0.364}},
 }
 
 
