@@ -343,7 +343,7 @@ SCHEMA: tuple[Field, ...] = (
     Field("engine.skin_fraction", "float", "Verlet skin as a fraction of the mean diameter (0.3: fewest rebuilds "
           "for the least extra list work in drains, BENCHMARKS.md)", 0.3, lo=0.0,
           hi=1.0, lo_open=True),
-    Field("engine.loop", "enum", "run loop: auto (the compiled loop; a sector runs the Python loop), compiled (the "
+    Field("engine.loop", "enum", "run loop: auto (the compiled loop, a sector's steps included), compiled (the "
           "steps between writer events in one compiled call) or python (one Python iteration per step, the "
           "reference); the trajectories are the same (tests/test_dem_loop.py), only the speed differs", "auto",
           choices=("auto", "compiled", "python"), hash_omit_default=True),
