@@ -372,7 +372,8 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     :func:`dem.sector.no_sector_tuple`). ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry
     weight, sector]: with a sector every rebuild is Python's (status NEED_REBUILD: the wrap into the wedge, the
     ghosts and the seam list are :class:`dem.sector.SectorImages`'), the steps between rebuilds are compiled
-    here, and the lists expire by the absolute half-skin rule (:func:`dem.integrate.lists_expired`); ``fp`` float64 = [dt [s],
+    here, and the lists expire by the absolute half-skin rule (:func:`dem.integrate.lists_expired`); ``fp``
+    float64 = [dt [s],
     exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
     [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.
 

@@ -365,15 +365,3 @@ def transfer_history(order, wrap_new, nl, nl_count, old_nl, old_count, old_hist,
                     nz |= val != 0.0
                 if nz and nl[i, k] >= 0:
                     nl[i, k] = nl[i, k] ^ STORED_BIT
-
-
-@njit(**NJIT_PARALLEL)
-def mark_stored(nl, nl_count, hist_t, hist_r):
-    """Set the stored-springs flag (:data:`STORED_BIT`) of every entry whose ``hist_t`` or ``hist_r`` vector is
-    non-zero, for histories written by something other than the pair loop and :func:`transfer_history` (the
-    sector's history lookup, dem.sector). Mutates ``nl``."""
-    for i in prange(nl_count.shape[0]):
-        for k in range(nl_count[i]):
-            if nl[i, k] >= 0 and (hist_t[i, k, 0] != 0.0 or hist_t[i, k, 1] != 0.0 or hist_t[i, k, 2] != 0.0
-                                  or hist_r[i, k, 0] != 0.0 or hist_r[i, k, 1] != 0.0 or hist_r[i, k, 2] != 0.0):
-                nl[i, k] = nl[i, k] ^ STORED_BIT

@@ -735,4 +735,5 @@ class SectorImages:
         return self._kernel_tuple
 
 
-__all__ = ["Sector", "SectorImages", "seam_forces", "no_sector_tuple", "angular_momentum_z", "triangles_near_wedge", "GHOST_FIELDS"]
+__all__ = ["Sector", "SectorImages", "seam_forces", "no_sector_tuple", "angular_momentum_z", "triangles_near_wedge",
+           "GHOST_FIELDS"]

@@ -76,8 +76,8 @@ class Simulation:
     a default :class:`dem.guards.EnergyGuard` writer raises a BlowUpError when the total energy grows, as past
     the stability bound; an EnergyGuard instance: that one; False: none; pass False when writers prescribe
     particle velocities, which do work the guard cannot see), ``energy_guard_every`` (its call period in
-    steps, default 100; the guard is then ``sim.energy_guard``), ``loop`` "auto" (default: the compiled loop) | "compiled" (the steps between writer / stop / event steps run in one
-    compiled call, :mod:`dem.loop`) | "python" (one Python iteration per step, the reference the compiled loop is
+    steps, default 100; the guard is then ``sim.energy_guard``), ``loop`` "auto" (default: the compiled loop) |
+    "compiled" (the steps between writer / stop / event steps run in one compiled call, :mod:`dem.loop`) | "python" (one Python iteration per step, the reference the compiled loop is
     tested equal to). The compiled loop was opt-in until 2026-12-17: (a) it blew up in the virtual shear cell,
     because the cell's plate writer cached particle rows on the id array's identity, which the compiled loop's
     in-place reorder keeps (rows are now cached per :attr:`n_rebuilds`, see :meth:`rows_of`); (b) its 2-thread
