@@ -285,6 +285,52 @@ def test_concurrent_writers(tmp_path):
     assert time.time() - t0 < 60
 
 
+
+def test_a_fresh_catalog_opened_by_four_writers_at_once(tmp_path):
+    """Two sweeps started together both create the catalog. SQLite takes the journal-mode switch's exclusive
+    lock without its busy handler, so before the retry about 3% of such opens failed with "database is
+    locked" (reported as "not a results catalog"); 60 rounds of 4 openers had ~7 failures expected then."""
+    import threading
+    failures = []
+    for trial in range(60):
+        folder = tmp_path / f"r{trial}"
+        start = threading.Barrier(4)
+
+        def open_it():
+            start.wait()
+            try:
+                with Catalog(folder) as cat:
+                    assert cat.journal_mode == "wal"
+                    assert len(cat) == 0
+            except Exception as exc:          # collected: an assert inside a thread would not fail the test
+                failures.append(repr(exc))
+        threads = [threading.Thread(target=open_it) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    assert failures == []
+
+
+def test_a_catalog_locked_past_the_timeout_names_the_wait(tmp_path):
+    root = tmp_path / "results"
+    with Catalog(root):
+        pass
+    holder = sqlite3.connect(root / "catalog.sqlite", isolation_level=None)
+    holder.execute("BEGIN EXCLUSIVE")          # as a writer stuck mid-transaction would
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(C.CatalogBusyError) as err:
+            with Catalog(root, timeout_s=0.3) as cat:
+                cat.add_row(C.row_from_result(S.make_result("t-late"), root / "late", root))
+        assert time.monotonic() - t0 < 5
+        assert "stayed locked" in str(err.value) and "0.3 s (timeout_s)" in str(err.value)
+        assert isinstance(err.value, OSError)     # so the CLI reports it as an error, not a traceback
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+
+
 # ------------------------------------------------------------------------------------ hopper results
 def _cli(argv, capsys):
     from workbench import cli

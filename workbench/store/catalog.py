@@ -38,6 +38,7 @@ import json
 import os
 import re
 import sqlite3
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -283,6 +284,38 @@ def parse_where(where: str | Sequence | None) -> tuple[str, list]:
 
 
 # --------------------------------------------------------------------------------------------- catalog
+
+class CatalogBusyError(TimeoutError):
+    """Another process held the results catalog's lock for longer than the caller's ``timeout_s``."""
+
+
+def _is_lock_error(exc: BaseException) -> bool:
+    return isinstance(exc, sqlite3.OperationalError) and any(
+        word in str(exc).lower() for word in ("database is locked", "database table is locked", "busy"))
+
+
+def _retry_locked(call, path, timeout_s: float):
+    """``call()``, retried while SQLite reports the database locked, for up to ``timeout_s`` seconds.
+
+    SQLite honours ``busy_timeout`` for ordinary reads and writes but not for every lock it takes (the
+    journal-mode switch on a fresh file, a schema read racing another connection's first transaction), so a
+    catalog opened by two sweeps at once would otherwise fail at random. Raises CatalogBusyError (naming the
+    file and the wait) once the time is up; any other error passes through unchanged.
+    """
+    deadline = time.monotonic() + timeout_s
+    pause_s = 0.002
+    while True:
+        try:
+            return call()
+        except sqlite3.OperationalError as exc:
+            if not _is_lock_error(exc):
+                raise
+            if time.monotonic() >= deadline:
+                raise CatalogBusyError(f"{path}: the results catalog stayed locked by another writer for "
+                                       f"{timeout_s:g} s (timeout_s); retry later or raise timeout_s") from None
+            time.sleep(pause_s)
+            pause_s = min(2 * pause_s, 0.1)
+
 class Catalog:
     """The SQLite catalog of a results folder (``<dir>/catalog.sqlite``). Use as a context manager.
 
@@ -298,6 +331,7 @@ class Catalog:
         self.path = self.directory / CATALOG_FILE
         self.readonly = readonly
         self._conn = None
+        self._timeout_s = float(timeout_s)
         if self.directory.exists() and not self.directory.is_dir():
             raise ValueError(f"{self.directory}: is a file, not a results folder")
         if self.path.is_dir():
@@ -323,13 +357,20 @@ class Catalog:
                     raise ValueError(f"{self.path}: not a results catalog (no runs table of schema "
                                      f"{SCHEMA_VERSION}; build one with `hopper results {self.directory} --scan`)")
                 return
-            if self.path.stat().st_size > 0 and not self._schema_ok() and self._has_other_tables():
+            if self.path.stat().st_size > 0 and _retry_locked(
+                    lambda: not self._schema_ok() and self._has_other_tables(), self.path, timeout_s):
                 raise ValueError(f"{self.path}: not a results catalog (an SQLite database with other tables); "
                                  "it is left untouched")
-            # WAL; where the file system cannot do it, SQLite keeps its rollback journal (still atomic)
-            self.journal_mode = str(self._conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]).lower()
+            # WAL; where the file system cannot do it, SQLite keeps its rollback journal (still atomic). The
+            # switch takes an exclusive lock and SQLite does not call its busy handler for it, hence the retry.
+            self.journal_mode = _retry_locked(
+                lambda: str(self._conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]).lower(),
+                self.path, timeout_s)
             self._conn.execute("PRAGMA synchronous = FULL")
-            self._ensure_schema()
+            _retry_locked(self._ensure_schema, self.path, timeout_s)
+        except CatalogBusyError:
+            self.close()
+            raise
         except sqlite3.DatabaseError as exc:
             self.close()
             raise ValueError(f"{self.path}: not a results catalog ({exc})") from None
@@ -368,7 +409,7 @@ class Catalog:
             return
         cols = ",\n  ".join(f'"{n}" {t}{" NOT NULL" if nn else ""}{" PRIMARY KEY" if n == "case_hash" else ""}'
                             for n, t, nn in COLUMNS)
-        self._conn.execute("BEGIN IMMEDIATE")
+        self._begin_write()
         try:
             self._conn.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
             self._conn.execute(f"CREATE TABLE IF NOT EXISTS runs (\n  {cols}\n)")
@@ -386,6 +427,17 @@ class Catalog:
         except BaseException:
             self._conn.execute("ROLLBACK")
             raise
+
+    def _begin_write(self) -> None:
+        """``BEGIN IMMEDIATE`` (SQLite waits ``busy_timeout`` for the write lock); a lock still held after that
+        is a CatalogBusyError naming the file and the wait, not a bare "database is locked"."""
+        try:
+            self._conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            if not _is_lock_error(exc):
+                raise
+            raise CatalogBusyError(f"{self.path}: the results catalog stayed locked by another writer for "
+                                   f"{self._timeout_s:g} s (timeout_s); retry later or raise timeout_s") from None
 
     def _schema_ok(self) -> bool:
         """True if the tables exist with every column (no write lock needed then)."""
@@ -428,7 +480,7 @@ class Catalog:
         verb = {"replace": "INSERT OR REPLACE", "ignore": "INSERT OR IGNORE", "error": "INSERT"}[on_conflict]
         sql = f'{verb} INTO runs ({", ".join(chr(34) + n + chr(34) for n in COLUMN_NAMES)}) ' \
               f'VALUES ({", ".join("?" * len(COLUMN_NAMES))})'
-        self._conn.execute("BEGIN IMMEDIATE")
+        self._begin_write()
         try:
             self._conn.execute(sql, values)
             self._conn.execute("COMMIT")
@@ -471,7 +523,7 @@ class Catalog:
         """Delete the rows whose run folder is ``run_dir`` (except ``keep_hash``); returns how many. Used when a
         run folder is replaced (``hopper run --overwrite``) so no row points at a run that is gone."""
         rel = Path(os.path.relpath(Path(run_dir).resolve(), self.directory.resolve())).as_posix()
-        self._conn.execute("BEGIN IMMEDIATE")
+        self._begin_write()
         try:
             cur = self._conn.execute("DELETE FROM runs WHERE run_dir = ? AND case_hash IS NOT ?", (rel, keep_hash))
             self._conn.execute("COMMIT")
