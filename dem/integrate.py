@@ -111,11 +111,16 @@ def kick_drift(bounds, x, v, w, f, tq, mass, inertia, alive, x_ref, exit_time, e
 
 
 @njit(cache=True)
-def drift_summary(out):
-    """(largest squared displacement since the last rebuild [m^2], particles removed, squared diagonal of the
-    displacements' bounding box [m^2]) of :func:`kick_drift`'s per-thread ``out`` (T, KD_COLS): one compiled
-    call per step instead of NumPy reductions (~10 us each). Any two particles' displacements differ by at most
-    that diagonal."""
+def drift_summary(out, about_z):
+    """(largest squared displacement since the last rebuild [m^2], particles removed, bound on the squared
+    difference of any two displacements [m^2]) of :func:`kick_drift`'s per-thread ``out`` (T, KD_COLS): one
+    compiled call per step instead of NumPy reductions (~10 us each).
+
+    The bound is the squared diagonal of the displacements' bounding box; with ``about_z`` (a sector, whose
+    ghosts move by displacements rotated about the vertical axis: :mod:`dem.sector`) it bounds |d_i - R d_j|
+    for every rotation R about z as well: the horizontal parts differ by at most twice the largest horizontal
+    displacement (each at most sqrt(max|d_x|^2 + max|d_y|^2)), the vertical ones by the box's height, which a
+    rotation about z leaves alone. A bed settling or draining straight down keeps its list in a sector too."""
     dmax2 = 0.0
     removed = 0.0
     spread2 = 0.0
@@ -129,32 +134,36 @@ def drift_summary(out):
         for t in range(out.shape[0]):
             lo = min(lo, out[t, 2 + a])
             hi = max(hi, out[t, 5 + a])
-        if hi > lo:
+        if not hi >= lo:
+            continue   # no particle on any thread (or NaN, which dmax2 already carries)
+        if about_z and a < 2:
+            reach = max(abs(lo), abs(hi))
+            spread2 += 4.0 * reach * reach
+        else:
             spread2 += (hi - lo) * (hi - lo)
     return dmax2, removed, spread2
 
 
 @njit(cache=True)
-def lists_expired(dmax2, spread2, mesh_disp, skin, relative, walls):
+def lists_expired(dmax2, spread2, mesh_disp, skin, walls):
     """True when the pair or wall list may miss a contact (or a displacement is not finite), from
     :func:`drift_summary`'s numbers, the moving meshes' largest displacement ``mesh_disp`` [m] and ``skin`` [m].
 
-    The pair list holds every pair within r_i + r_j + skin at the rebuild, so it stays complete while no two
-    particles' displacements differ by more than the skin: with ``relative`` the test is the smaller of the
-    displacements' bounding-box diagonal and twice the largest displacement <= skin (a bed moving as a whole,
-    or in free fall, keeps its list; a bed at rest with one part moving rebuilds after that part moved a full
-    skin); without it (a sector: its ghosts' displacements are rotated copies) twice the largest displacement.
-    The wall list holds every triangle within r_i + skin, so with ``walls`` (any triangle) it expires when a
-    particle and a mesh together moved a skin (``relative``) or half a skin (the conservative rule of a
-    sector)."""
+    The pair list holds every pair within r_i + r_j + skin at the rebuild (a sector's seam list every pair of a
+    particle and a ghost image, and its ghosts every image within r_max + skin of the wedge), so it stays
+    complete while no two particles' displacements differ by more than the skin: the test is the smaller of
+    drift_summary's bound and twice the largest displacement <= skin (a bed moving as a whole, or in free fall,
+    keeps its list; a bed at rest with one part moving rebuilds after that part moved a full skin). The wall
+    list holds every triangle within r_i + skin, so with ``walls`` (any triangle) it expires when a particle and
+    a mesh together moved a skin. (A sector's triangles must reach r_max + skin past the wedge, which
+    workbench.build's cut at two diameters does for any skin the case allows: a particle leaves the wedge by at
+    most its displacement before the rebuild wraps it back.)"""
     dmax = math.sqrt(dmax2)
     if not math.isfinite(dmax):
         return True
-    if relative:
-        # two bounds on |d_i - d_j|: the bounding box's diagonal (tight for a bed moving together) and twice
-        # the largest displacement (tight when particles move apart in several directions)
-        return min(math.sqrt(spread2), 2.0 * dmax) > skin or (walls and dmax + mesh_disp > skin)
-    return not (dmax + mesh_disp <= 0.5 * skin)
+    # two bounds on |d_i - d_j|: drift_summary's (tight for a bed moving together) and twice the largest
+    # displacement (tight when particles move apart in several directions)
+    return min(math.sqrt(spread2), 2.0 * dmax) > skin or (walls and dmax + mesh_disp > skin)
 
 
 @njit(cache=True)

@@ -372,9 +372,8 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     :func:`dem.sector.no_sector_tuple`). ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry
     weight, sector]: with a sector every rebuild is Python's (status NEED_REBUILD: the wrap into the wedge, the
     ghosts and the seam list are :class:`dem.sector.SectorImages`'), the steps between rebuilds are compiled
-    here, and the lists expire by the absolute half-skin rule (:func:`dem.integrate.lists_expired`); ``fp``
-    float64 = [dt [s],
-    exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
+    here, and the lists expire when displacements rotated about the axis may differ by a skin
+    (:func:`dem.integrate.drift_summary` with ``about_z``); ``fp`` float64 = [dt [s], exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
     [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.
 
     ``phase`` PH_STEP starts a new step, PH_FORCES the current step's forces (Python finished its rebuild).
@@ -424,10 +423,10 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
             time_s += dt
             step += 1
             psteps += n
-            dmax2, removed, spread2 = drift_summary(kd_out)
+            dmax2, removed, spread2 = drift_summary(kd_out, sector)
             if n and removed:
                 nlog = harvest(n, alive, logged, pid, exit_t, v, x, time_s, LOG, nlog)
-            if n and lists_expired(dmax2, spread2, mesh_disp, skin, not sector, have_tris):
+            if n and lists_expired(dmax2, spread2, mesh_disp, skin, have_tris):
                 if not math.isfinite(dmax2):
                     status = NONFINITE
                     break

@@ -122,10 +122,12 @@ def wedge_distance(px, py, c1, s1):
 
 # ------------------------------------------------------------------------------------------ rebuild kernels
 @njit(**NJIT)
-def wrap_into_sector(x, v, w, alive, wh_n, wh_t, wh_r, cx, cy, n_img, cos_t, sin_t, wk):
-    """Rotate every alive particle outside the wedge into it: k = floor(phi / theta), x about the axis, v, w
-    and its wall-contact normals/springs/rolling torques about z by -k theta. Mutates those arrays and ``wk``
-    (N,) int64 (the k of each particle, 0 when it stayed). Returns the number wrapped."""
+def wrap_into_sector(x, v, w, f, tq, alive, wh_n, wh_t, wh_r, cx, cy, n_img, cos_t, sin_t, wk):
+    """Rotate every alive particle outside the wedge into it: k = floor(phi / theta), x about the axis, v, w,
+    the force and torque ``f``, ``tq`` and its wall-contact normals/springs/rolling torques about z by -k theta
+    (the force too: a rebuild between two steps, after the forces and before the next half kick, must not kick
+    a wrapped particle along its old frame). Mutates those arrays and ``wk`` (N,) int64 (the k of each
+    particle, 0 when it stayed). Returns the number wrapped."""
     theta = 2.0 * math.pi / n_img
     count = 0
     for i in range(x.shape[0]):
@@ -156,6 +158,12 @@ def wrap_into_sector(x, v, w, alive, wh_n, wh_t, wh_r, cx, cy, n_img, cos_t, sin
         a, b = _rot(c, s, w[i, 0], w[i, 1])
         w[i, 0] = a
         w[i, 1] = b
+        a, b = _rot(c, s, f[i, 0], f[i, 1])
+        f[i, 0] = a
+        f[i, 1] = b
+        a, b = _rot(c, s, tq[i, 0], tq[i, 1])
+        tq[i, 0] = a
+        tq[i, 1] = b
         for q in range(wh_n.shape[1]):
             a, b = _rot(c, s, wh_n[i, q, 0], wh_n[i, q, 1])
             wh_n[i, q, 0] = a
@@ -624,7 +632,8 @@ class SectorImages:
         s = sim.state
         n_old = s.n
         self.wk = np.zeros(n_old, np.int64)
-        self.wrapped += wrap_into_sector(s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.alive, sim.wh_n,
+        self.wrapped += wrap_into_sector(s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
+                                         s.torque_n_m, s.alive, sim.wh_n,
                                          sim.wh_t, sim.wh_r, self.cx, self.cy, self.n_img, self.cos_t, self.sin_t,
                                          self.wk)
         self.table = None

@@ -354,11 +354,10 @@ class Simulation:
         self.time_s += self.dt
         self.step += 1
         self.particle_steps += s.n
-        dmax2, removed, spread2 = drift_summary(self._kd_out)
+        dmax2, removed, spread2 = drift_summary(self._kd_out, self._sector is not None)
         if s.n and removed:
             self._harvest_dead()
-        if s.n and lists_expired(dmax2, spread2, self._mesh_disp, self.skin, self._sector is None,
-                                 self.walls.n_triangles > 0):
+        if s.n and lists_expired(dmax2, spread2, self._mesh_disp, self.skin, self.walls.n_triangles > 0):
             if not np.isfinite(dmax2):
                 self._raise_blowup("non-finite position")
             t1 = time.perf_counter()

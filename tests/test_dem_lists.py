@@ -14,14 +14,14 @@ from dem_fixtures import random_gas
 SKIN = 1e-3
 
 
-def _summary(displacements):
+def _summary(displacements, about_z=False):
     """drift_summary's (dmax2, removed, spread2) of one thread's row built from a list of displacements [m]."""
     d = np.asarray(displacements, float)
     out = np.zeros((1, 8))
     out[0, 0] = (d ** 2).sum(axis=1).max()
     out[0, 2:5] = d.min(axis=0)
     out[0, 5:8] = d.max(axis=0)
-    return drift_summary(out)
+    return drift_summary(out, about_z)
 
 
 @pytest.mark.parametrize("disp, walls, mesh, want", [
@@ -43,18 +43,40 @@ def test_lists_expire_by_relative_displacement(disp, walls, mesh, want):
     skin misses no pair while no two displacements differ by more than the skin; a wall list (triangles within
     r + skin) none while a particle and a mesh together moved less than a skin."""
     dmax2, removed, spread2 = _summary(disp)
-    assert lists_expired(dmax2, spread2, mesh, SKIN, True, walls) == want
+    assert lists_expired(dmax2, spread2, mesh, SKIN, walls) == want
 
 
-def test_sector_rule_is_half_the_skin_and_nan_expires():
-    """A sector (relative=False: its ghosts' displacements are rotated copies) keeps 'any particle moved half the
-    skin'; a non-finite displacement always expires the lists (the rebuild's blow-up check names it)."""
-    dmax2, _, spread2 = _summary([[0, 0, -0.49 * SKIN], [0, 0, -0.49 * SKIN]])
-    assert not lists_expired(dmax2, spread2, 0.0, SKIN, False, True)
-    dmax2, _, spread2 = _summary([[0, 0, -0.51 * SKIN], [0, 0, -0.51 * SKIN]])
-    assert lists_expired(dmax2, spread2, 0.0, SKIN, False, True)
-    assert lists_expired(math.inf, 0.0, 0.0, SKIN, True, False)
-    assert lists_expired(math.nan, 0.0, 0.0, SKIN, True, False)
+@pytest.mark.parametrize("disp, want", [
+    # a sector's bed settling straight down 10 skins: a rotation about z leaves vertical displacements alone
+    ([[0, 0, -10 * SKIN], [0, 0, -10 * SKIN]], False),
+    # the bed moving 0.51 skin along x together: a ghost image moves along the rotated x, up to 1.02 skin away
+    ([[0.51 * SKIN, 0, 0], [0.51 * SKIN, 0, 0]], True),
+    # ... 0.49 skin: at most 0.98 skin apart, whatever the rotation
+    ([[0.49 * SKIN, 0, 0], [0.49 * SKIN, 0, 0]], False),
+    # 0.31 skin sideways and 0.8 skin down against a bead at rest: sqrt(0.62^2 + 0.8^2) = 1.01 skin: expires
+    ([[0.31 * SKIN, 0, -0.8 * SKIN], [0, 0, 0]], True),
+    ([[0.29 * SKIN, 0, -0.8 * SKIN], [0, 0, 0]], False),
+])
+def test_sector_rule_bounds_every_rotated_displacement(disp, want):
+    """A sector's ghosts move by their sources' displacements rotated about z (dem.sector), so the rule must
+    bound |d_i - R d_j| for every such R: |horizontal difference| <= 2 max |d_xy|, vertical <= the box's
+    height (drift_summary with about_z). Checked against a brute-force maximum over 3,600 rotations."""
+    d = np.asarray(disp, float)
+    dmax2, _, spread2 = _summary(d, about_z=True)
+    assert lists_expired(dmax2, spread2, 0.0, SKIN, False) == want
+    worst = 0.0
+    for phi in np.linspace(0, 2 * math.pi, 3600, endpoint=False):
+        c, s = math.cos(phi), math.sin(phi)
+        rot = d @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
+        worst = max(worst, np.linalg.norm(d[:, None, :] - rot[None, :, :], axis=2).max())
+    assert worst <= math.sqrt(spread2) * (1 + 1e-12)        # the bound holds ...
+    assert math.sqrt(spread2) <= 2.0 * worst + 1e-18           # ... and is at most twice the truth
+
+
+def test_a_non_finite_displacement_expires_the_lists():
+    """A non-finite displacement always expires the lists (the rebuild's blow-up check names it)."""
+    assert lists_expired(math.inf, 0.0, 0.0, SKIN, False)
+    assert lists_expired(math.nan, 0.0, 0.0, SKIN, False)
 
 
 def _gas(drift_m_s):

@@ -516,3 +516,65 @@ def test_compiled_loop_equals_python_loop_with_a_sector(n_img, rolling):
     # the scene did what it is meant to: seam contacts with springs, wraps, rebuilds, removals
     assert sum(c for _, _, c in a["seen"]) >= 5
     assert sa._sector.wrapped > 3 and sa.n_rebuilds > 30 and len(a["removed"][0]) > len(x) // 4
+
+
+def _drifting_gas(sec, drift_m_s, seed=5, thermal=True, walls=True):
+    """A frictional Hertz gas (tangential springs, EPSD rolling springs) in the wedge between a frictionless
+    floor and lid cut to it (``walls``), given a common velocity [m/s]."""
+    V, F = _cylinder_mesh(side=False)
+    keep = triangles_near_wedge(V, F, sec, 3 * R)
+    x, v, w = _gas_in_wedge(sec, 24, seed=seed)
+    if not thermal:
+        v[:] = 0.0
+        w[:] = 0.0
+    v += np.asarray(drift_m_s)
+    st = ParticleState.from_spheres(x, R, 2500.0, velocity_m_s=v, angular_velocity_rad_s=w)
+    mats = materials(E=1e7, e=0.8, mu=0.5, mu_r=0.1, mu_wall=0.0, mu_r_wall=0.0)
+    meshes = [Mesh(V, F[keep], material=1)] if walls else []
+    return Simulation(st, mats, Box([-0.1, -0.1, -0.05], [0.1, 0.1, 0.1]), meshes,
+                      dt_s=5e-6, gravity_m_s2=(0, 0, 0), rolling="epsd", threads=1, sector=sec, energy_guard=False)
+
+
+@pytest.mark.parametrize("n_img", [4, 6])
+def test_sector_lists_miss_no_contact_against_a_rebuild_at_every_step(n_img):
+    """The sector's rebuild rule (dem.integrate.drift_summary with about_z: displacements rotated about the
+    axis may differ by a skin) against the same wedge rebuilt at every step, which cannot miss a seam or wall
+    contact: the same state to round-off after 3,000 steps of a gas drifting down onto the floor and back up
+    (seam crossings, seam contacts, wall contacts), with a fraction of the rebuilds. (n = 6 found that a wrap
+    left the force and torque in the old frame: a rebuild between two steps, as here, then kicked a wrapped bead
+    by its unrotated force, 1.6e-3 m/s off the full cylinder's run at step 1,878; dem.sector.wrap_into_sector
+    rotates them now.)"""
+    sec = Sector(n_img, (0.0, 0.0))
+    a = _drifting_gas(sec, (0.0, 0.0, -0.5))
+    b = _drifting_gas(sec, (0.0, 0.0, -0.5))
+    seam = 0.0
+    for _ in range(300):
+        a.run(10)
+        seam += a._sector.n_entries
+        for _ in range(10):
+            b.run(1)
+            b._rebuild()
+    assert a._sector.wrapped > 3 and seam > 0
+    xb, vb, wb = _by_id(b, 24)
+    xa, va, wa = _unwrap(sec, *_by_id(a, 24), xb)
+    np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-9 * R)
+    np.testing.assert_allclose(va, vb, rtol=0, atol=1e-8 * np.abs(vb).max())
+    np.testing.assert_allclose(wa, wb, rtol=0, atol=1e-8 * np.abs(wb).max())
+    assert a.n_rebuilds < b.n_rebuilds / 4
+
+
+def test_a_sector_bed_falling_straight_down_keeps_its_list():
+    """A quarter's gas with no thermal motion (and no walls) falling at 2 m/s as a whole for 2,000 steps (8
+    skins): a rotation about the axis leaves vertical displacements unchanged, so no ghost image moves relative
+    to a real particle and the list is never rebuilt (the half-skin rule before 2026-12-17 rebuilt every
+    skin / (2 v dt) = 120 steps); it still expires for a sideways drift, whose images move apart."""
+    sec = Sector(4, (0.0, 0.0))
+    down = _drifting_gas(sec, (0.0, 0.0, -2.0), thermal=False, walls=False)
+    r0 = down.n_rebuilds
+    down.run(2000)
+    assert 2.0 * down.dt * 2000 > 8 * down.skin
+    assert down.n_rebuilds == r0
+    side = _drifting_gas(sec, (0.6, 0.6, 0.0), thermal=False, walls=False)
+    r0 = side.n_rebuilds
+    side.run(2000)
+    assert side.n_rebuilds > r0 + 2
