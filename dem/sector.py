@@ -451,6 +451,43 @@ def history_lookup(keys, vals, nl, nl_count, ht, hr, snl, scount, sht, shr, n_re
                          e_k)
 
 
+@njit(**NJIT)
+def seam_grid_box(x, m, out):
+    """The bounding box of rows 0 .. m-1 of ``x`` (the particles and their ghosts), padded by 1e-9 m: ``out``
+    (2, 3) = (lower corner [m], extent [m]); (0, 1) for m = 0. One serial pass (NumPy's min and max along an
+    axis cost ~1 ms each for 5e4 rows). Mutates ``out``."""
+    if m == 0:
+        for a in range(3):
+            out[0, a] = 0.0
+            out[1, a] = 1.0
+        return
+    for a in range(3):
+        out[0, a] = x[0, a]
+        out[1, a] = x[0, a]
+    for i in range(1, m):
+        for a in range(3):
+            v = x[i, a]
+            if v < out[0, a]:
+                out[0, a] = v
+            elif v > out[1, a]:
+                out[1, a] = v
+    for a in range(3):
+        lo = out[0, a] - 1e-9
+        out[1, a] = max(out[1, a] - lo, 0.0) + 2e-9
+        out[0, a] = lo
+
+
+@njit(**NJIT)
+def zero_seam_entries(scount, sht, shr):
+    """Zero the springs of the seam entries in use (row i, entries < scount[i]): a new list with no history to
+    carry starts from zero without clearing the whole (n, cap, 3) buffers. Mutates ``sht``, ``shr``."""
+    for i in range(scount.shape[0]):
+        for e in range(scount[i]):
+            for a in range(3):
+                sht[i, e, a] = 0.0
+                shr[i, e, a] = 0.0
+
+
 # ------------------------------------------------------------------------------------------ per-step kernels
 @njit(**NJIT)
 def update_ghosts(x, v, w, alive, n_real, g, gsrc, gk, cx, cy, cos_t, sin_t):
@@ -681,12 +718,9 @@ class SectorImages:
                       n, ng, self.gsrc, self.gk, self.cx, self.cy, self.cos_t, self.sin_t)
         # the seam list on a grid of cells >= the cut-off over the particles and their ghosts
         cut = 2.0 * sim.r_max + sim.skin
-        if n:
-            pts = X[:need]
-            glo = pts.min(axis=0) - 1e-9
-            ext = np.maximum(pts.max(axis=0) - glo, 0.0) + 2e-9
-        else:
-            glo, ext = np.zeros(3), np.ones(3)
+        box = np.empty((2, 3))
+        seam_grid_box(X, need, box)
+        glo, ext = box[0], box[1]
         ncell = np.maximum(np.floor(ext / cut).astype(np.int64), 1)
         while np.prod(ncell) > max(8 * need, 1000):
             ncell = np.maximum(ncell // 2, 1)
@@ -702,14 +736,19 @@ class SectorImages:
                 break
             self._scap = int(want + 2)
         self.snl, self.scount = snl, scount
-        shape = (max(n, 1), self._scap, 3)
-        self.sht = np.zeros(shape)
-        self.shr = np.zeros(shape)
+        # the springs' buffers are kept while they are large enough (n only shrinks); only the entries in use
+        # are ever read: the lookup writes each of them, or they are zeroed
+        if self.sht.shape[0] < max(n, 1) or self.sht.shape[1] != self._scap:
+            shape = (max(n, 1), self._scap, 3)
+            self.sht = np.empty(shape)
+            self.shr = np.empty(shape)
         if self.table is not None:
             keys, vals = self.table
             history_lookup(keys, vals, sim.nl, sim.nl_count, sim.hist_t, sim.hist_r, snl, scount, self.sht, self.shr, n,
                            self.gsrc, self.gk, wk, s.particle_id, self.n_img, self.cos_t, self.sin_t, self.pid_span)
             self.table = None
+        else:
+            zero_seam_entries(scount, self.sht, self.shr)
         self.n_entries = int(scount.sum())
         T = sim.threads
         work = scount + 1
