@@ -29,7 +29,7 @@ from dem.contact import ROLL_EPSD
 from dem.forces import diag_summary, pair_forces, pair_forces_scalar, walls_reduce_kick
 from dem.integrate import drift_summary, kick_drift, lists_expired
 from dem.neighbors import build_pair_list, cell_sort, rebuild_prologue, transfer_history
-from dem.sector import seam_forces
+from dem.sector import seam_forces, seam_stage, sector_prologue
 from dem.walls import build_wall_list
 
 # exact arithmetic (no fastmath): both loops compute the same grid and chunks from the same numbers
@@ -41,7 +41,9 @@ NEED_LIST = 1       # the pair list overflowed during a rebuild: Python grows it
 NEED_WALL_LIST = 2  # the wall list overflowed: Python grows it and finishes the rebuild (pair lists are done)
 BLOWUP = 3          # a per-step bound was exceeded (the step is complete): Python raises via check_bounds
 NONFINITE = 4       # a non-finite position before a rebuild: Python raises "non-finite position"
-NEED_REBUILD = 5    # a rebuild is due after a mesh moved (its triangle grid is rebuilt in Python), or with a sector
+NEED_REBUILD = 5    # a rebuild is due after a mesh moved (its triangle grid is rebuilt in Python)
+NEED_SECTOR = 6     # a sector's ghost rows, seam list or force rows must grow: Python finishes the rebuild from
+                    # the seam stage on (the real-real list is done; run_steps returns the history table)
                     # (the wedge's wrap, ghosts and seam list are dem.sector's Python tier): Python rebuilds
 
 # phases to start in
@@ -370,15 +372,17 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     log buffers (>= n rows; entry count ``ist[I_LOG]``); ``GEO`` (box lo, hi, length, periodic, shift, gravity).
     ``SEC`` a sector's seam arrays (:meth:`dem.sector.SectorImages.kernel_tuple`, or
     :func:`dem.sector.no_sector_tuple`). ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry
-    weight, sector]: with a sector every rebuild is Python's (status NEED_REBUILD: the wrap into the wedge, the
-    ghosts and the seam list are :class:`dem.sector.SectorImages`'), the steps between rebuilds are compiled
-    here, and the lists expire when displacements rotated about the axis may differ by a skin
-    (:func:`dem.integrate.drift_summary` with ``about_z``); ``fp`` float64 = [dt [s], exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
+    weight, sector]: with a sector a rebuild wraps the particles into the wedge and tables their histories
+    first (:func:`dem.sector.sector_prologue`) and builds the ghosts and the seam list after the real-real list
+    (:func:`dem.sector.seam_stage`; status NEED_SECTOR when one of them must grow), and the lists expire when
+    displacements rotated about the axis may differ by a skin (:func:`dem.integrate.drift_summary` with
+    ``about_z``); ``fp`` float64 = [dt [s], exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
     [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.
 
     ``phase`` PH_STEP starts a new step, PH_FORCES the current step's forces (Python finished its rebuild).
     Sets ``ist[I_STATUS]`` (DONE or the reason for Python), ``ist[I_DONE]`` the steps completed and
-    ``ist[I_WANT]`` a list's wanted capacity."""
+    ``ist[I_WANT]`` a list's wanted capacity. Returns a sector's history table (keys, values) of the last
+    rebuild (empty without one), which Python needs when it finishes a rebuild (NEED_LIST, NEED_SECTOR)."""
     x, v, w, f, tq, radius, mass, inertia, mat, pid, alive, exit_t = S
     nl, nlc, ht, hr, wh_n, wh_t, wh_r, wh_touch = L
     snl, snlc, sht, shr = LS
@@ -414,6 +418,10 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     want = 0
     BUFF = (fbuf, tbuf, pair_diag, wall_diag, mesh_force, cbuf, cibuf)
     drifted = False  # this step's first half kick and drift were done by the previous step's walls pass
+    carry = history or rolling == ROLL_EPSD   # a sector carries its seam histories
+    r_max = 0.5 * (cut - skin)
+    keys = np.empty(0, np.int64)
+    vals = np.empty((0, 6))
     while done < k_steps:
         if phase == PH_STEP:
             if not drifted:
@@ -430,10 +438,13 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
                 if not math.isfinite(dmax2):
                     status = NONFINITE
                     break
-                if sector or (mesh_disp > 0.0 and have_tris):
+                if mesh_disp > 0.0 and have_tris:
                     status = NEED_REBUILD
                     break
                 n_old = n
+                if sector:
+                    keys, vals = sector_prologue(n, x, v, w, f, tq, alive, pid, wh_n, wh_t, wh_r, nl, nlc, ht, hr,
+                                                 carry, SEC)
                 n, nlog, cell_start = rebuild_sort(n, S, (wh_n, wh_t, wh_r, wh_touch), AUX, GEO, cut, rolling,
                                                    history, time_s, LOG, nlog, grid_f, grid_i)
                 want = rebuild_pairs(n, n_old, S, (nl, nlc, ht, hr), LS, AUX, skin, periodic, box_len, grid_f,
@@ -448,6 +459,12 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
                 hr, shr = shr, hr
                 LS = (snl, snlc, sht, shr)
                 ist[I_SWAPS] += 1
+                if sector:
+                    if seam_stage(n, pid, nl, nlc, ht, hr, order_full, keys, vals, carry, skin, r_max, fbuf, tbuf,
+                                  True, SEC) != 0:
+                        status = NEED_SECTOR
+                        break
+                    balanced_bounds(SEC[10][:n], 1, 1, SEC[13])
                 want = rebuild_walls(n, S, WL, WG, TG, GEO, skin)
                 if want > WL[0].shape[1]:
                     status = NEED_WALL_LIST
@@ -483,3 +500,4 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     ist[I_DONE] = done
     fst[F_TIME] = time_s
     fst[F_MESH_DISP] = mesh_disp
+    return keys, vals

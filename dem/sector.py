@@ -46,6 +46,8 @@ from dem.errors import require
 from dem.neighbors import ENTRY_SHIFT, STORED_BIT, entry_partner
 
 NO_SHIFT_CODE = 13  # image code of the zero translation (dem.neighbors.shift_table)
+#: the sector's counters (SEC[0]): seam entries, real particles, ghosts, particles wrapped (total), -, wanted
+N_CNT = 6
 
 
 @dataclass(frozen=True)
@@ -488,6 +490,101 @@ def zero_seam_entries(scount, sht, shr):
                 shr[i, e, a] = 0.0
 
 
+@njit(**NJIT)
+def sector_prologue(n, x, v, w, f, tq, alive, pid, wh_n, wh_t, wh_r, nl, nlc, ht, hr, carry, SEC):
+    """A rebuild's first sector stage (before the real-real list): :func:`wrap_into_sector` on rows 0..n-1
+    (``SEC``'s wrap counts in ``wk``, old order; the total wrapped added to ``CNT[3]``), then, with ``carry``
+    (an old list exists and the model keeps springs or rolling torques), the :func:`history_table` of the old
+    real-real list (``nl``, ``nlc``, ``ht``, ``hr``) and the old seam list. Returns (keys, values) (empty
+    without ``carry``). Mutates the wrapped particles' rows, ``wk`` and ``CNT``."""
+    (CNT, X, V, Wv, ALIVE, RAD, MASS, INERTIA, MAT, snl, scount, sht, shr, sbounds, sdiag, gsrc, gk, gfold, wk,
+     wk_new, n_img, cos_t, sin_t, cx, cy, pid_span, reach_extra) = SEC
+    CNT[3] += wrap_into_sector(x[:n], v[:n], w[:n], f[:n], tq[:n], alive[:n], wh_n[:n], wh_t[:n], wh_r[:n], cx,
+                               cy, n_img, cos_t, sin_t, wk[:n])
+    if carry and n > 0:
+        n_old = CNT[1]
+        return history_table(nl[:n], nlc[:n], ht, hr, snl[:n_old], scount[:n_old], sht, shr, n_old, gsrc, gk,
+                             wk[:n], pid, n_img, cos_t, sin_t, pid_span)
+    return np.empty(0, np.int64), np.empty((0, 6))
+
+
+@njit(**NJIT)
+def seam_stage(m, pid, nl, nlc, ht, hr, order, keys, vals, carry, skin, r_max, fbuf, tbuf, clear_force_rows, SEC):
+    """A rebuild's second sector stage (after the real-real list of the m sorted particles and its history
+    transfer; ``order`` new -> old index): the ghosts (:func:`make_ghosts`, their rows filled and placed), the
+    seam list on a grid of cells >= the cut-off over the particles and their ghosts (:func:`build_seam_list`),
+    its springs from the table ``keys``/``vals`` (:func:`history_lookup`, with ``carry``) or zero, and, with
+    ``clear_force_rows`` (the compiled loop), the ghosts' rows of ``fbuf``/``tbuf`` cleared. The same code for
+    both loops.
+
+    Returns 0, or what must grow first (nothing needed is lost: call again after growing): 1 the ghost rows
+    (the buffers in ``SEC``, ``gsrc``/``gk``/``gfold``; ``CNT[5]`` = real + ghost rows wanted), 2 the seam
+    list's rows or capacity (``CNT[5]`` = the longest row wanted), 3 the force buffers' rows (``CNT[5]`` as for
+    1). Mutates the ghost rows of ``SEC``'s buffers, ``gsrc``, ``gk``, ``gfold``, ``wk_new``, the seam list,
+    springs and flags, the real-real springs and flags of wrapped particles, ``CNT`` (n_entries, n_real, g)."""
+    (CNT, X, V, Wv, ALIVE, RAD, MASS, INERTIA, MAT, snl, scount, sht, shr, sbounds, sdiag, gsrc, gk, gfold, wk,
+     wk_new, n_img, cos_t, sin_t, cx, cy, pid_span, reach_extra) = SEC
+    ng = make_ghosts(X, RAD, m, cx, cy, n_img, cos_t, sin_t, reach_extra, gsrc[:0], gk[:0], gfold[:0])
+    need = m + ng
+    if need > X.shape[0] or ng > gsrc.shape[0] or m > wk_new.shape[0]:
+        CNT[5] = need
+        return 1
+    if clear_force_rows and fbuf.shape[1] < need:
+        CNT[5] = need
+        return 3
+    if m > snl.shape[0] or m > sht.shape[0] or sht.shape[1] != snl.shape[1]:
+        CNT[5] = snl.shape[1]
+        return 2
+    for i in range(m):
+        wk_new[i] = wk[order[i]]
+    make_ghosts(X, RAD, m, cx, cy, n_img, cos_t, sin_t, reach_extra, gsrc, gk, gfold)
+    for q in range(ng):
+        src = gsrc[q]
+        RAD[m + q] = RAD[src]
+        MASS[m + q] = MASS[src]
+        INERTIA[m + q] = INERTIA[src]
+        MAT[m + q] = MAT[src]
+    update_ghosts(X, V, Wv, ALIVE, m, ng, gsrc, gk, cx, cy, cos_t, sin_t)
+    # the seam list on a grid of cells >= the cut-off over the particles and their ghosts
+    cut = 2.0 * r_max + skin
+    box = np.empty((2, 3))
+    seam_grid_box(X, need, box)
+    glo = box[0].copy()
+    ext = box[1].copy()
+    ncell = np.empty(3, np.int64)
+    for a in range(3):
+        ncell[a] = max(int(math.floor(ext[a] / cut)), 1)
+    while ncell[0] * ncell[1] * ncell[2] > max(8 * need, 1000):
+        for a in range(3):
+            ncell[a] = max(ncell[a] // 2, 1)
+    ginv = np.empty(3)
+    for a in range(3):
+        ginv[a] = ncell[a] / ext[a]
+    gorder, gstart = sort_ghosts_to_cells(X, m, ng, glo, ginv, ncell)
+    want = build_seam_list(X, RAD, pid, m, skin, n_img, gsrc, gk, gfold, glo, ginv, ncell, gorder, gstart, snl[:m],
+                           scount[:m], cx, cy, cos_t[1], sin_t[1], r_max)
+    if want > snl.shape[1]:
+        CNT[5] = want
+        return 2
+    if carry:
+        history_lookup(keys, vals, nl[:m], nlc[:m], ht, hr, snl[:m], scount[:m], sht, shr, m, gsrc, gk, wk_new[:m],
+                       pid, n_img, cos_t, sin_t, pid_span)
+    else:
+        zero_seam_entries(scount[:m], sht, shr)
+    entries = 0
+    for i in range(m):
+        entries += scount[i]
+    for t in range(fbuf.shape[0] if clear_force_rows else 0):
+        for j in range(m, need):
+            for a in range(3):
+                fbuf[t, j, a] = 0.0
+                tbuf[t, j, a] = 0.0
+    CNT[0] = entries
+    CNT[1] = m
+    CNT[2] = ng
+    return 0
+
+
 # ------------------------------------------------------------------------------------------ per-step kernels
 @njit(**NJIT)
 def update_ghosts(x, v, w, alive, n_real, g, gsrc, gk, cx, cy, cos_t, sin_t):
@@ -545,10 +642,12 @@ def seam_forces(scalar, SEC, shift, tabs, model, rolling, history, v_char, dt, f
     (:func:`fold_ghosts`) and the seam diagnostics merged (:func:`merge_pair_diag`). ``SEC`` is
     :meth:`SectorImages.kernel_tuple` (no seam entries: nothing is done). Mutates the ghost rows of the buffers
     in ``SEC``, the seam springs, ``fbuf``, ``tbuf`` and ``pair_diag``."""
-    (n_entries, n_real, g, X, V, Wv, ALIVE, RAD, MASS, INERTIA, MAT, snl, scount, sht, shr, sbounds, sdiag, gsrc,
-     gk, gfold, n_img, cos_t, sin_t, cx, cy) = SEC
-    if n_entries == 0:
+    (CNT, X, V, Wv, ALIVE, RAD, MASS, INERTIA, MAT, snl, scount, sht, shr, sbounds, sdiag, gsrc, gk, gfold, wk,
+     wk_new, n_img, cos_t, sin_t, cx, cy, pid_span, reach_extra) = SEC
+    if CNT[0] == 0:
         return
+    n_real = CNT[1]
+    g = CNT[2]
     update_ghosts(X, V, Wv, ALIVE, n_real, g, gsrc, gk, cx, cy, cos_t, sin_t)
     if scalar:
         pair_forces_scalar(sbounds, X, V, Wv, RAD, MASS, INERTIA, MAT, ALIVE, snl, scount, shift, sht, shr, *tabs,
@@ -567,9 +666,9 @@ def no_sector_tuple(threads: int):
     f1 = np.zeros(0)
     i1 = np.zeros(0, np.int64)
     h = np.zeros((0, 1, 3))
-    return (0, 0, 0, f3, f3, f3, np.zeros(0, np.bool_), f1, f1, f1, np.zeros(0, np.int32),
+    return (np.zeros(N_CNT, np.int64), f3, f3, f3, np.zeros(0, np.bool_), f1, f1, f1, np.zeros(0, np.int32),
             np.zeros((0, 1), np.int32), i1, h, h, np.zeros(threads + 1, np.int64), np.zeros((threads, 5)), i1, i1,
-            f1, 2, f1, f1, 0.0, 0.0)
+            f1, i1, i1, 2, f1, f1, 0.0, 0.0, 1, 0.0)
 
 
 @njit(cache=True)
@@ -626,14 +725,17 @@ def triangles_near_wedge(vertices, triangles, sector: Sector, margin_m: float, s
 #: per-particle state arrays that ghosts need (rows n .. n + g - 1 of the same buffers)
 GHOST_FIELDS = ("position_m", "velocity_m_s", "angular_velocity_rad_s", "radius_m", "mass_kg", "inertia_kg_m2",
                 "material", "alive")
+_NO_FORCES = np.zeros((1, 0, 3))   # seam_stage's force buffers when it does not clear them
 
 
 class SectorImages:
     """The ghost bookkeeping of one :class:`dem.Simulation` with a :class:`Sector` (the wrapper tier: it owns
-    the buffers, the seam list and its histories, and calls the kernels above). The simulation calls
-    :meth:`wrap` first in a rebuild, :meth:`rebuild` after the real-real list and its history transfer, and
-    the compiled :func:`seam_forces` once per force evaluation right after the real-real pair loop (with
-    :meth:`kernel_tuple`)."""
+    the buffers, the seam list and its histories, grows them, and calls the kernels above). A rebuild runs
+    :func:`sector_prologue` first (:meth:`wrap` in the Python loop) and :func:`seam_stage` after the real-real
+    list and its history transfer (:meth:`rebuild`); the compiled loop calls both itself (dem.loop.run_steps)
+    and returns here only when something must grow. :func:`seam_forces` runs once per force evaluation right
+    after the real-real pair loop, with :meth:`kernel_tuple`. The counts (seam entries, real particles, ghosts,
+    particles wrapped) live in one small array the kernels update, read through the properties below."""
 
     def __init__(self, sim, sector: Sector):
         self.sector = sector
@@ -645,141 +747,152 @@ class SectorImages:
         self.pid_span = int(pid.max()) + 1 if n else 1
         require(self.pid_span * self.pid_span * self.n_img < (1 << 62), "largest particle_id", self.pid_span - 1,
                 f"< sqrt(2^62 / {self.n_img}) (the seam history keys pack two ids and an image)")
-        self.g = 0
+        self.counts = np.zeros(N_CNT, np.int64)   # CNT: entries, real particles, ghosts, wrapped, -, wanted
         self.cap = 0
         self.buffers = {}
         self.gsrc = np.zeros(0, np.int64)
         self.gk = np.zeros(0, np.int64)
         self.gfold = np.zeros(0)
-        self.snl = np.zeros((n, 4), np.int32)
-        self.scount = np.zeros(n, np.int64)
-        self.sht = np.zeros((max(n, 1), 4, 3))
-        self.shr = np.zeros((max(n, 1), 4, 3))
         self._scap = 4
-        self.wk = np.zeros(n, np.int64)
+        self.snl = np.zeros((n, self._scap), np.int32)
+        self.scount = np.zeros(n, np.int64)
+        self.sht = np.zeros((max(n, 1), self._scap, 3))
+        self.shr = np.zeros((max(n, 1), self._scap, 3))
+        self.wk = np.zeros(max(n, 1), np.int64)       # each particle's wrap (old order) at the last rebuild
+        self.wk_new = np.zeros(max(n, 1), np.int64)   # ... in the new order
         self.table = None
-        self.bounds = None
-        self.diag = None
-        self.n_entries = 0
-        self.wrapped = 0  # particles wrapped across the seam (total, for diagnostics)
+        self.bounds = np.zeros(sim.threads + 1, np.int64)
+        self.diag = np.zeros((sim.threads, 5))
+        self._reach_extra = sim.r_max + sim.skin
+        self._kernel_tuple = None
+
+    @property
+    def n_entries(self) -> int:
+        """Seam-list entries."""
+        return int(self.counts[0])
+
+    @property
+    def g(self) -> int:
+        """Ghost images (rows n .. n + g - 1 of the buffers)."""
+        return int(self.counts[2])
+
+    @property
+    def wrapped(self) -> int:
+        """Particles wrapped across the seam so far (total, for diagnostics)."""
+        return int(self.counts[3])
+
+    @staticmethod
+    def carries(sim) -> bool:
+        """True when the model keeps contact springs or rolling torques (the seam histories are carried)."""
+        return bool(sim.history or sim._roll_i == ROLL_EPSD)
 
     # -- rebuild
     def wrap(self, sim, have_old):
-        """Rotate particles that left the wedge back into it and keep the histories a wrap would lose."""
+        """Rotate particles that left the wedge back into it and keep the histories a wrap would lose
+        (:func:`sector_prologue`)."""
         s = sim.state
-        n_old = s.n
-        self.wk = np.zeros(n_old, np.int64)
-        self.wrapped += wrap_into_sector(s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
-                                         s.torque_n_m, s.alive, sim.wh_n,
-                                         sim.wh_t, sim.wh_r, self.cx, self.cy, self.n_img, self.cos_t, self.sin_t,
-                                         self.wk)
-        self.table = None
-        if have_old and n_old and (sim.history or sim._roll_i == ROLL_EPSD):
-            self.table = history_table(sim.nl, sim.nl_count, sim.hist_t, sim.hist_r, self.snl, self.scount, self.sht,
-                                       self.shr, n_old, self.gsrc, self.gk, self.wk, s.particle_id, self.n_img,
-                                       self.cos_t, self.sin_t, self.pid_span)
+        self._pack(sim)
+        carry = bool(have_old and self.carries(sim))
+        if have_old:
+            lists = (sim.nl, sim.nl_count, sim.hist_t, sim.hist_r)
+        else:   # the first rebuild: no list yet
+            h = np.zeros((0, 1, 3))
+            lists = (np.zeros((0, 1), np.int32), np.zeros(0, np.int64), h, h)
+        keys, vals = sector_prologue(s.n, s.position_m, s.velocity_m_s, s.angular_velocity_rad_s, s.force_n,
+                                     s.torque_n_m, s.alive, s.particle_id, sim.wh_n, sim.wh_t, sim.wh_r, *lists,
+                                     carry, self._kernel_tuple)
+        self.table = (keys, vals) if carry else None
 
     def rebuild(self, sim, order):
-        """After the real-real list: the ghosts, their buffers, the seam list and its histories."""
+        """After the real-real list (``order`` new -> old index): the ghosts, their buffers, the seam list and its
+        histories (:func:`seam_stage`), growing whatever it asks for."""
         s = sim.state
         n = s.n
-        wk = self.wk[order] if len(order) else np.zeros(0, np.int64)
-        reach_extra = sim.r_max + sim.skin
-        ng = make_ghosts(s.position_m, s.radius_m, n, self.cx, self.cy, self.n_img, self.cos_t, self.sin_t,
-                         reach_extra, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
-        self.gsrc = np.empty(ng, np.int64)
-        self.gk = np.empty(ng, np.int64)
-        self.gfold = np.empty(ng)
-        make_ghosts(s.position_m, s.radius_m, n, self.cx, self.cy, self.n_img, self.cos_t, self.sin_t, reach_extra,
-                    self.gsrc, self.gk, self.gfold)
-        self.g = ng
-        require(n + ng < (1 << (31 - ENTRY_SHIFT)), "particles + ghost images", n + ng,
-                f"< {1 << (31 - ENTRY_SHIFT)} (the packed list entries)")
-        # the state's per-particle arrays become the first n rows of buffers that hold the ghosts after them
-        need = n + ng
-        if self.cap < need:
-            self.cap = int(need * 1.25) + 16
+        self._adopt_state(sim, n + max(self.g, 1))
+        if self.wk_new.shape[0] < max(n, 1):
+            self.wk_new = np.zeros(max(n, 1), np.int64)
+        keys, vals = self.table if self.table is not None else (np.empty(0, np.int64), np.empty((0, 6)))
+        order = np.ascontiguousarray(order, np.int64)
+        while True:
+            self._pack(sim)
+            # (the force buffers are the simulation's: grown and their ghost rows cleared after this)
+            code = seam_stage(n, s.particle_id, sim.nl, sim.nl_count, sim.hist_t, sim.hist_r, order, keys, vals,
+                              self.table is not None, sim.skin, sim.r_max, _NO_FORCES, _NO_FORCES, False,
+                              self._kernel_tuple)
+            if code == 0:
+                break
+            want = int(self.counts[5])
+            require(code != 1 or want < (1 << (31 - ENTRY_SHIFT)), "particles + ghost images", want,
+                    f"< {1 << (31 - ENTRY_SHIFT)} (the packed list entries)")
+            if code == 1:
+                self._adopt_state(sim, want)
+            else:
+                self._scap = max(int(want + 2), self._scap)
+                self.snl = np.empty((max(n, 1), self._scap), np.int32)
+                self.scount = np.zeros(max(n, 1), np.int64)
+                self.sht = np.empty((max(n, 1), self._scap, 3))
+                self.shr = np.empty((max(n, 1), self._scap, 3))
+        self.table = None
+        self._balance(sim)
+
+    def _balance(self, sim):
+        from dem.loop import balanced_bounds   # (dem.loop imports this module)
+
+        n = sim.state.n
+        if self.bounds.shape[0] != sim.threads + 1:
+            self.bounds = np.zeros(sim.threads + 1, np.int64)
+            self.diag = np.zeros((sim.threads, 5))
+        balanced_bounds(self.scount[:n], 1, 1, self.bounds)
+
+    def _adopt_state(self, sim, rows: int):
+        """Make the state's per-particle arrays the first n rows of buffers with room for ``rows`` rows (real +
+        ghost), growing them by a quarter when short; the ghost-list arrays and the wrap arrays likewise."""
+        s = sim.state
+        n = s.n
+        if self.cap < rows:
+            self.cap = int(rows * 1.25) + 16
             self.buffers = {nm: np.zeros((self.cap,) + getattr(s, nm).shape[1:], getattr(s, nm).dtype)
                             for nm in GHOST_FIELDS}
         for nm in GHOST_FIELDS:
             buf = self.buffers[nm]
             cur = getattr(s, nm)
             view = buf[:n]
-            if cur is not view:
-                view[...] = cur
+            if not (cur.base is buf and cur.shape[0] == n and cur.ctypes.data == buf.ctypes.data):
+                view[...] = cur   # (already the buffer's first rows after a compiled rebuild: nothing to copy)
                 setattr(s, nm, view)
-        rad = self.buffers["radius_m"]
-        rad[n:need] = s.radius_m[self.gsrc]
-        self.buffers["mass_kg"][n:need] = s.mass_kg[self.gsrc]
-        self.buffers["inertia_kg_m2"][n:need] = s.inertia_kg_m2[self.gsrc]
-        self.buffers["material"][n:need] = s.material[self.gsrc]
-        X = self.buffers["position_m"]
-        update_ghosts(X, self.buffers["velocity_m_s"], self.buffers["angular_velocity_rad_s"], self.buffers["alive"],
-                      n, ng, self.gsrc, self.gk, self.cx, self.cy, self.cos_t, self.sin_t)
-        # the seam list on a grid of cells >= the cut-off over the particles and their ghosts
-        cut = 2.0 * sim.r_max + sim.skin
-        box = np.empty((2, 3))
-        seam_grid_box(X, need, box)
-        glo, ext = box[0], box[1]
-        ncell = np.maximum(np.floor(ext / cut).astype(np.int64), 1)
-        while np.prod(ncell) > max(8 * need, 1000):
-            ncell = np.maximum(ncell // 2, 1)
-        ginv = ncell / ext
-        gorder, gstart = sort_ghosts_to_cells(X, n, ng, glo, ginv, ncell)
-        while True:
-            snl = np.empty((n, self._scap), np.int32)
-            scount = np.empty(n, np.int64)
-            want = build_seam_list(X, rad, s.particle_id, n, sim.skin, self.n_img, self.gsrc, self.gk, self.gfold,
-                                   glo, ginv, ncell, gorder, gstart, snl, scount, self.cx, self.cy, self.cos_t[1],
-                                   self.sin_t[1], sim.r_max)
-            if want <= self._scap:
-                break
-            self._scap = int(want + 2)
-        self.snl, self.scount = snl, scount
-        # the springs' buffers are kept while they are large enough (n only shrinks); only the entries in use
-        # are ever read: the lookup writes each of them, or they are zeroed
-        if self.sht.shape[0] < max(n, 1) or self.sht.shape[1] != self._scap:
-            shape = (max(n, 1), self._scap, 3)
-            self.sht = np.empty(shape)
-            self.shr = np.empty(shape)
-        if self.table is not None:
-            keys, vals = self.table
-            history_lookup(keys, vals, sim.nl, sim.nl_count, sim.hist_t, sim.hist_r, snl, scount, self.sht, self.shr, n,
-                           self.gsrc, self.gk, wk, s.particle_id, self.n_img, self.cos_t, self.sin_t, self.pid_span)
-            self.table = None
-        else:
-            zero_seam_entries(scount, self.sht, self.shr)
-        self.n_entries = int(scount.sum())
-        T = sim.threads
-        work = scount + 1
-        c = np.cumsum(work) if n else np.zeros(0)
-        if n:
-            cuts = np.searchsorted(c, np.arange(1, T) * (c[-1] / T))
-            self.bounds = np.concatenate([[0], cuts, [n]]).astype(np.int64)
-        else:
-            self.bounds = np.zeros(T + 1, np.int64)
-        if self.diag is None or self.diag.shape[0] != T:
-            self.diag = np.zeros((T, 5))
+        gcap = max(self.cap - n, 16)
+        if self.gsrc.shape[0] < gcap:
+            self.gsrc = np.zeros(gcap, np.int64)
+            self.gk = np.zeros(gcap, np.int64)
+            self.gfold = np.zeros(gcap)
+        if self.wk.shape[0] < max(n, 1):
+            self.wk = np.zeros(max(n, 1), np.int64)
 
     def clear_ghost_rows(self, sim):
         """Zero the force/torque buffer rows of the ghosts (rows past n may hold a compacted particle's totals) and
-        pack the per-step kernels' arguments (fixed until the next rebuild: no Python work per step but the
-        calls)."""
+        pack the kernels' arguments (fixed until something grows: no Python work per step but the calls)."""
         n = sim.state.n
         sim.fbuf[:, n:n + self.g] = 0.0
         sim.tbuf[:, n:n + self.g] = 0.0
+        self._pack(sim)
+
+    def _pack(self, sim):
         B = self.buffers
-        self._kernel_tuple = (int(self.n_entries), n, self.g, B["position_m"], B["velocity_m_s"],
-                              B["angular_velocity_rad_s"], B["alive"], B["radius_m"], B["mass_kg"],
-                              B["inertia_kg_m2"], B["material"], self.snl, self.scount, self.sht, self.shr,
-                              self.bounds, self.diag, self.gsrc, self.gk, self.gfold, int(self.n_img), self.cos_t,
-                              self.sin_t, float(self.cx), float(self.cy))
+        if not B:   # before the first rebuild: empty buffers of the right types
+            s = sim.state
+            B = {nm: getattr(s, nm)[:0] for nm in GHOST_FIELDS}
+        self._kernel_tuple = (self.counts, B["position_m"], B["velocity_m_s"], B["angular_velocity_rad_s"],
+                              B["alive"], B["radius_m"], B["mass_kg"], B["inertia_kg_m2"], B["material"], self.snl,
+                              self.scount, self.sht, self.shr, self.bounds, self.diag, self.gsrc, self.gk,
+                              self.gfold, self.wk, self.wk_new, int(self.n_img), self.cos_t, self.sin_t,
+                              float(self.cx), float(self.cy), int(self.pid_span), float(self._reach_extra))
 
     def kernel_tuple(self):
-        """The ``SEC`` argument of :func:`seam_forces` (packed at each rebuild by :meth:`clear_ghost_rows`: the
-        seam entries' count, the real count n, the ghost count g, the ghost-holding buffers (x, v, w, alive,
-        radius, mass, inertia, material), the seam list and springs, its chunks and diagnostics, the ghosts'
-        sources, images and folds, the rotation tables and the axis)."""
+        """The ``SEC`` argument of :func:`seam_forces`, :func:`sector_prologue` and :func:`seam_stage` (packed by
+        :meth:`clear_ghost_rows` at each rebuild the Python side finishes: the counts array, the ghost-holding
+        buffers (x, v, w, alive, radius, mass, inertia, material), the seam list and springs, its chunks and
+        diagnostics, the ghosts' sources, images and folds, the wraps (old and new order), the rotation tables,
+        the axis, the id span of the history keys and the ghosts' reach beyond r_i [m])."""
         return self._kernel_tuple
 
 

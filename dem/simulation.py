@@ -86,7 +86,8 @@ class Simulation:
     descheduled thread; BENCHMARKS.md section 10),
     ``sector`` (a :class:`dem.sector.Sector`: the particles are one 1/n wedge of an axisymmetric system with
     rotational periodic images across its two cut planes; the box must not be periodic; the meshes are the walls
-    near the wedge, see dem.sector; in the compiled loop its steps are compiled, its rebuilds are Python's).
+    near the wedge, see dem.sector; in the compiled loop its steps and rebuilds are compiled, and Python is
+    entered only when its ghost rows or seam list must grow).
     """
 
     def __init__(self, state: ParticleState, materials: MaterialTable, box: Box, meshes=(), dt_s=None,
@@ -179,7 +180,7 @@ class Simulation:
             require(not any(box.periodic), "box.periodic with a sector", box.periodic,
                     "(False, False, False) (a sector's images are rotations; periodic boxes are not supported with them)")
         self.sector = sector
-        # "auto" = the compiled loop (with a sector too: its rebuilds return to Python, dem.loop.run_steps)
+        # "auto" = the compiled loop (with a sector too, dem.loop.run_steps)
         self.loop = "compiled" if loop == "auto" else loop
         self._cdt_cap = 1.0 if cdt_limiter else 1e200  # finite 'no cap' (the block law needs min() finite)
         self.shift = shift_table(box.length, np.array(box.periodic))
@@ -621,6 +622,9 @@ class Simulation:
                 if st == LP.BLOWUP:
                     check_bounds(self)
                     raise AssertionError("the compiled loop saw a bound exceeded that check_bounds does not")
+                sec = self._sector
+                if sec is not None and st in (LP.NEED_LIST, LP.NEED_SECTOR):   # the compiled wrap's table
+                    sec.table = self._sector_table if sec.carries(self) else None
                 if st == LP.NEED_REBUILD:
                     self._rebuild()
                 elif st == LP.NEED_LIST:
@@ -630,6 +634,9 @@ class Simulation:
                     wrap = self._drv["wrap"][:n].copy()
                     _, cell_start = cell_sort(self.state.position_m, self.state.alive, *self._grid_args())
                     self._rebuild_lists(order, wrap, cell_start)
+                elif st == LP.NEED_SECTOR:
+                    sec.rebuild(self, self._drv["order"][:self.state.n].copy())
+                    self._rebuild_tail()
                 elif st == LP.NEED_WALL_LIST:
                     self._rebuild_tail()
                 phase = LP.PH_FORCES
@@ -678,7 +685,7 @@ class Simulation:
               (np.zeros(3), np.ones(3), np.ones(3, np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64)))
         sl, sh = self._spare_list, self._spare_hist
         box = self.box
-        LP.run_steps(
+        self._sector_table = LP.run_steps(
             int(k), int(phase), self._state_tuple(),
             (self.nl, self.nl_count, self.hist_t, self.hist_r, self.wh_n, self.wh_t, self.wh_r, self.wh_touch),
             (sl[0], sl[1], sh[0], sh[1]), (self.wl_tri, self.wl_code, self.wl_count), self._wall_tuple(), TG,
@@ -716,9 +723,11 @@ class Simulation:
         if m != s.n:
             for nm in s.PER_PARTICLE:
                 setattr(s, nm, getattr(s, nm)[:m])
-            for nm in ("wh_n", "wh_t", "wh_r", "wh_touch", "x_ref", "_logged", "wl_tri", "wl_code", "wl_count",
-                       "nl", "nl_count"):
+            for nm in ("wh_n", "wh_t", "wh_r", "wh_touch", "x_ref", "_logged", "wl_tri", "wl_code", "wl_count"):
                 setattr(self, nm, getattr(self, nm)[:m])
+        # the list swapped in may be a spare allocated for more particles: its rows past m are stale (a Python
+        # rebuild tail that balanced the pair loop on them sent it into a sector's ghost rows)
+        self.nl, self.nl_count = self.nl[:m], self.nl_count[:m]
         return int(ist[LP.I_STATUS])
 
 

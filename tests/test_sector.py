@@ -176,8 +176,8 @@ def test_sliding_pair_keeps_its_history_across_the_seam(n_img, rolling):
     """Two spheres in a long, soft, frictional contact (sliding and spinning, EPSD rolling spring) fly across the
     seam together: B crosses first (the real-real contact becomes a seam contact), then A (it becomes real-real
     again, with both wrapped). The wedge run equals the full run (n copies) to round-off; dropping the carried
-    histories (history_lookup a no-op) changes the spins by O(0.1) rad/s (checked here), so the match is the
-    history, not luck."""
+    histories (the wrap's history table thrown away) changes the spins by O(0.1) rad/s (checked here), so the
+    match is the history, not luck."""
     import dem.sector as S
 
     def run(full, drop=False):
@@ -198,14 +198,17 @@ def test_sliding_pair_keeps_its_history_across_the_seam(n_img, rolling):
         st = ParticleState.from_spheres(x, r, 2500.0, velocity_m_s=v, angular_velocity_rad_s=w)
         sim = Simulation(st, materials(E=1e5, e=0.7, mu=0.5, mu_r=0.2), Box([-0.3, -0.3, -0.3], [0.3, 0.3, 0.5]),
                          dt_s=1e-5, gravity_m_s2=(0, 0, 0), rolling=rolling, threads=1,
-                         sector=None if full else sec, energy_guard=False)
-        saved = S.history_lookup
-        if drop:
-            S.history_lookup = lambda *a: None
+                         sector=None if full else sec, energy_guard=False, loop="python" if drop else "auto")
+        saved = S.SectorImages.wrap
+        if drop:   # the Python loop's rebuild with the wrap's history table thrown away
+            def wrap_and_forget(self, sim, have_old):
+                saved(self, sim, have_old)
+                self.table = None
+            S.SectorImages.wrap = wrap_and_forget
         try:
             sim.run(2500)
         finally:
-            S.history_lookup = saved
+            S.SectorImages.wrap = saved
         return sim, sec
 
     sim_s, sec = run(False)
@@ -463,9 +466,9 @@ def _seam_springs(sim):
 @pytest.mark.parametrize("n_img,rolling", [(4, "cdt"), (6, "epsd")])
 def test_compiled_loop_equals_python_loop_with_a_sector(n_img, rolling):
     """A frictional gas falling in a wedge of a cylinder onto a floor that is lowered 0.1 mm (a moved mesh) and
-    then switched off (the beads leave through the open bottom): the compiled loop, whose steps between
-    rebuilds run compiled with the seam contacts (dem.sector.seam_forces) and whose rebuilds return to Python,
-    reproduces the Python loop to round-off: positions 1e-12 m, velocities 1e-9 m/s, spins, the real-real and
+    then switched off (the beads leave through the open bottom): the compiled loop, whose steps and rebuilds
+    run compiled with the seam contacts (dem.sector.seam_forces, sector_prologue, seam_stage; the lowered floor's
+    rebuild is Python's), reproduces the Python loop to round-off: positions 1e-12 m, velocities 1e-9 m/s, spins, the real-real and
     the seam springs, the removal log, wraps, rebuilds and the writers' calls."""
     sec = Sector(n_img, (0.0, 0.0))
     V, F = _cylinder_mesh(side=True)
