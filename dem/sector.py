@@ -109,6 +109,14 @@ def _rot(c, s, a0, a1):
 
 
 @njit(**NJIT)
+def _rot_in_place(c, s, vec):
+    """Rotate the vector ``vec`` (3,) about z (cos, sin = c, s). Mutates ``vec``."""
+    a, b = _rot(c, s, vec[0], vec[1])
+    vec[0] = a
+    vec[1] = b
+
+
+@njit(**NJIT)
 def wedge_distance(px, py, c1, s1):
     """Distance [m] in the xy plane from (px, py) (relative to the axis) to the wedge 0 <= phi <= theta
     (cos theta = c1, sin theta = s1; theta <= pi); 0 inside."""
@@ -154,28 +162,14 @@ def wrap_into_sector(x, v, w, f, tq, alive, wh_n, wh_t, wh_r, cx, cy, n_img, cos
         a, b = _rot(c, s, dx, dy)
         x[i, 0] = cx + a
         x[i, 1] = cy + b
-        a, b = _rot(c, s, v[i, 0], v[i, 1])
-        v[i, 0] = a
-        v[i, 1] = b
-        a, b = _rot(c, s, w[i, 0], w[i, 1])
-        w[i, 0] = a
-        w[i, 1] = b
-        a, b = _rot(c, s, f[i, 0], f[i, 1])
-        f[i, 0] = a
-        f[i, 1] = b
-        a, b = _rot(c, s, tq[i, 0], tq[i, 1])
-        tq[i, 0] = a
-        tq[i, 1] = b
+        _rot_in_place(c, s, v[i])
+        _rot_in_place(c, s, w[i])
+        _rot_in_place(c, s, f[i])
+        _rot_in_place(c, s, tq[i])
         for q in range(wh_n.shape[1]):
-            a, b = _rot(c, s, wh_n[i, q, 0], wh_n[i, q, 1])
-            wh_n[i, q, 0] = a
-            wh_n[i, q, 1] = b
-            a, b = _rot(c, s, wh_t[i, q, 0], wh_t[i, q, 1])
-            wh_t[i, q, 0] = a
-            wh_t[i, q, 1] = b
-            a, b = _rot(c, s, wh_r[i, q, 0], wh_r[i, q, 1])
-            wh_r[i, q, 0] = a
-            wh_r[i, q, 1] = b
+            _rot_in_place(c, s, wh_n[i, q])
+            _rot_in_place(c, s, wh_t[i, q])
+            _rot_in_place(c, s, wh_r[i, q])
     return count
 
 
