@@ -376,8 +376,8 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     first (:func:`dem.sector.sector_prologue`) and builds the ghosts and the seam list after the real-real list
     (:func:`dem.sector.seam_stage`; status NEED_SECTOR when one of them must grow), and the lists expire when
     displacements rotated about the axis may differ by a skin (:func:`dem.integrate.drift_summary` with
-    ``about_z``); ``fp`` float64 = [dt [s], exit plane z [m], removal z [m], skin [m], cell size [m], max overlap fraction, max speed [m/s], v_char
-    [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.
+    ``about_z``); ``fp`` float64 = [dt [s], exit plane z [m], removal z [m], skin [m], cell size [m], max
+    overlap fraction, max speed [m/s], v_char [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.
 
     ``phase`` PH_STEP starts a new step, PH_FORCES the current step's forces (Python finished its rebuild).
     Sets ``ist[I_STATUS]`` (DONE or the reason for Python), ``ist[I_DONE]`` the steps completed and

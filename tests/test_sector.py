@@ -468,8 +468,9 @@ def test_compiled_loop_equals_python_loop_with_a_sector(n_img, rolling):
     """A frictional gas falling in a wedge of a cylinder onto a floor that is lowered 0.1 mm (a moved mesh) and
     then switched off (the beads leave through the open bottom): the compiled loop, whose steps and rebuilds
     run compiled with the seam contacts (dem.sector.seam_forces, sector_prologue, seam_stage; the lowered floor's
-    rebuild is Python's), reproduces the Python loop to round-off: positions 1e-12 m, velocities 1e-9 m/s, spins, the real-real and
-    the seam springs, the removal log, wraps, rebuilds and the writers' calls."""
+    rebuild is Python's; twice a compiled rebuild hands over to Python to grow the sector's arrays), reproduces
+    the Python loop to round-off: positions 1e-12 m, velocities 1e-9 m/s, spins, the real-real and the seam
+    springs, the removal log, wraps, rebuilds and the writers' calls."""
     sec = Sector(n_img, (0.0, 0.0))
     V, F = _cylinder_mesh(side=True)
     keep = triangles_near_wedge(V, F, sec, 3 * R)
