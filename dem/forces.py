@@ -496,7 +496,7 @@ def take_rows(fbuf, tbuf, i):
     """Row ``i`` of the per-thread force and torque buffers ``fbuf``/``tbuf`` (T, N, 3) summed over the threads,
     read and cleared in one pass (the lines are in cache then; the buffers are zero between steps, ready for the
     next pair loop, with no separate zeroing sweep). Returns (F0, F1, F2, T0, T1, T2) [N], [N m]. Used by
-    :func:`walls_reduce_kick` (real particles) and :func:`dem.sector.fold_ghosts` (ghost rows)."""
+    :func:`walls_reduce_kick` (real particles) and :func:`dem.seam.fold_ghosts` (ghost rows)."""
     F0 = 0.0
     F1 = 0.0
     F2 = 0.0

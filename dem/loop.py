@@ -29,7 +29,7 @@ from dem.contact import ROLL_EPSD
 from dem.forces import diag_summary, pair_forces, pair_forces_scalar, walls_reduce_kick
 from dem.integrate import drift_summary, kick_drift, lists_expired
 from dem.neighbors import build_pair_list, cell_sort, rebuild_prologue, transfer_history
-from dem.sector import seam_forces, seam_stage, sector_prologue
+from dem.seam import seam_forces, seam_stage, sector_prologue
 from dem.walls import build_wall_list
 
 # exact arithmetic (no fastmath): both loops compute the same grid and chunks from the same numbers
@@ -142,7 +142,7 @@ def material_flags(mat, radius, mass, inertia):
 def forces_and_kick(scalar, bounds, bounds_walls, S, L, WL, WG, tabs, shift, gravity, model, rolling, history,
                     v_char, dt, kick_dt, BUF, cdt_cap, uniform, mono, fuse, KD, SEC):
     """The force stage of a step (both loops): pair forces over the half list (blocked or ``scalar`` kernel),
-    a sector's seam contacts (``SEC``: :func:`dem.sector.seam_forces`; :func:`dem.sector.no_sector_tuple`
+    a sector's seam contacts (``SEC``: :func:`dem.seam.seam_forces`; :func:`dem.seam.no_sector_tuple`
     without a sector), then the walls, the reduction of the per-thread buffers, gravity and the second half kick
     with ``kick_dt``
     (see :func:`dem.forces.pair_forces` and :func:`dem.forces.walls_reduce_kick` for the arrays). ``S`` is the
@@ -371,10 +371,10 @@ def run_steps(k_steps, phase, S, L, LS, WL, WG, TG, tabs, B, BUF, AUX, LOG, GEO,
     mesh_force, cbuf, cibuf, kd_out); ``AUX`` (x_ref, wrap, order, logged, lo_hi, tmpf, tmpi); ``LOG`` removal
     log buffers (>= n rows; entry count ``ist[I_LOG]``); ``GEO`` (box lo, hi, length, periodic, shift, gravity).
     ``SEC`` a sector's seam arrays (:meth:`dem.sector.SectorImages.kernel_tuple`, or
-    :func:`dem.sector.no_sector_tuple`). ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry
+    :func:`dem.seam.no_sector_tuple`). ``ip`` int64 = [model, rolling, history, scalar pair kernel, wall-entry
     weight, sector]: with a sector a rebuild wraps the particles into the wedge and tables their histories
-    first (:func:`dem.sector.sector_prologue`) and builds the ghosts and the seam list after the real-real list
-    (:func:`dem.sector.seam_stage`; status NEED_SECTOR when one of them must grow), and the lists expire when
+    first (:func:`dem.seam.sector_prologue`) and builds the ghosts and the seam list after the real-real list
+    (:func:`dem.seam.seam_stage`; status NEED_SECTOR when one of them must grow), and the lists expire when
     displacements rotated about the axis may differ by a skin (:func:`dem.integrate.drift_summary` with
     ``about_z``); ``fp`` float64 = [dt [s], exit plane z [m], removal z [m], skin [m], cell size [m], max
     overlap fraction, max speed [m/s], v_char [m/s], CDT cap]; ``ist``/``fst`` the counters (I_/F_ slots); ``grid_f``/``grid_i`` the last cell grid.

@@ -23,7 +23,8 @@ from dem.integrate import KD_COLS, drift_summary, energy_terms, kick_drift, list
 from dem.materials import MaterialTable
 from dem.neighbors import (MAX_PARTICLES, build_pair_list, cell_sort, permuted_many, rebuild_prologue, shift_table,
                            transfer_history)
-from dem.sector import Sector, SectorImages, no_sector_tuple
+from dem.sector import Sector, SectorImages
+from dem.seam import no_sector_tuple
 from dem.state import ParticleState
 from dem.timestep import check_dt, estimate
 from dem.trigger import Periodic, next_fire
@@ -385,7 +386,7 @@ class Simulation:
         self._check_blowup()
 
     def _sector_tuple(self):
-        """The force stage's ``SEC`` argument (dem.sector.seam_forces): the sector's seam arrays, or none."""
+        """The force stage's ``SEC`` argument (dem.seam.seam_forces): the sector's seam arrays, or none."""
         if self._sector is not None:
             return self._sector.kernel_tuple()
         return self._no_sector
@@ -447,7 +448,7 @@ class Simulation:
         and carry the contact histories over."""
         s = self.state
         box = self.box
-        # ---- sector (dem.sector.wrap_into_sector, history_table): particles that left the wedge rotate back in
+        # ---- sector (dem.seam.sector_prologue): particles that left the wedge rotate back in
         if self._sector is not None:
             self._sector.wrap(self, self._have_list)
         # particles beyond the open faces leave; periodic axes wrap; the alive particles' bounding box

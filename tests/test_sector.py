@@ -228,7 +228,7 @@ def test_sliding_pair_keeps_its_history_across_the_seam(n_img, rolling):
 
 @pytest.mark.parametrize("n_img", [2, 3, 4, 6, 8])
 def test_seam_list_holds_every_image_contact_once(n_img):
-    """The seam list after a rebuild (dem.sector.build_seam_list) against a brute-force search of the full
+    """The seam list after a rebuild (dem.seam.build_seam_list) against a brute-force search of the full
     system (tests/naive.py brute_force_seam_contacts): 150 polydisperse, partly overlapping spheres anywhere in
     the wedge (crowded at both cut planes and the axis); the list's (row id, ghost source id, image k) are
     exactly the physical seam contacts, each once, on one thread and on two. (A cell index that shadowed the cut
@@ -467,7 +467,7 @@ def _seam_springs(sim):
 def test_compiled_loop_equals_python_loop_with_a_sector(n_img, rolling):
     """A frictional gas falling in a wedge of a cylinder onto a floor that is lowered 0.1 mm (a moved mesh) and
     then switched off (the beads leave through the open bottom): the compiled loop, whose steps and rebuilds
-    run compiled with the seam contacts (dem.sector.seam_forces, sector_prologue, seam_stage; the lowered floor's
+    run compiled with the seam contacts (dem.seam.seam_forces, sector_prologue, seam_stage; the lowered floor's
     rebuild is Python's; twice a compiled rebuild hands over to Python to grow the sector's arrays), reproduces
     the Python loop to round-off: positions 1e-12 m, velocities 1e-9 m/s, spins, the real-real and the seam
     springs, the removal log, wraps, rebuilds and the writers' calls."""
@@ -546,7 +546,7 @@ def test_sector_lists_miss_no_contact_against_a_rebuild_at_every_step(n_img):
     contact: the same state to round-off after 3,000 steps of a gas drifting down onto the floor and back up
     (seam crossings, seam contacts, wall contacts), with a fraction of the rebuilds. (n = 6 found that a wrap
     left the force and torque in the old frame: a rebuild between two steps, as here, then kicked a wrapped bead
-    by its unrotated force, 1.6e-3 m/s off the full cylinder's run at step 1,878; dem.sector.wrap_into_sector
+    by its unrotated force, 1.6e-3 m/s off the full cylinder's run at step 1,878; dem.seam.wrap_into_sector
     rotates them now.)"""
     sec = Sector(n_img, (0.0, 0.0))
     a = _drifting_gas(sec, (0.0, 0.0, -0.5))

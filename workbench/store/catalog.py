@@ -288,6 +288,11 @@ def parse_where(where: str | Sequence | None) -> tuple[str, list]:
 class CatalogBusyError(TimeoutError):
     """Another process held the results catalog's lock for longer than the caller's ``timeout_s``."""
 
+    @classmethod
+    def after(cls, path, timeout_s: float) -> "CatalogBusyError":
+        return cls(f"{path}: the results catalog stayed locked by another writer for {timeout_s:g} s (timeout_s); "
+                   "retry later or raise timeout_s")
+
 
 def _is_lock_error(exc: BaseException) -> bool:
     return isinstance(exc, sqlite3.OperationalError) and any(
@@ -311,8 +316,7 @@ def _retry_locked(call, path, timeout_s: float):
             if not _is_lock_error(exc):
                 raise
             if time.monotonic() >= deadline:
-                raise CatalogBusyError(f"{path}: the results catalog stayed locked by another writer for "
-                                       f"{timeout_s:g} s (timeout_s); retry later or raise timeout_s") from None
+                raise CatalogBusyError.after(path, timeout_s) from None
             time.sleep(pause_s)
             pause_s = min(2 * pause_s, 0.1)
 
@@ -436,8 +440,7 @@ class Catalog:
         except sqlite3.OperationalError as exc:
             if not _is_lock_error(exc):
                 raise
-            raise CatalogBusyError(f"{self.path}: the results catalog stayed locked by another writer for "
-                                   f"{self._timeout_s:g} s (timeout_s); retry later or raise timeout_s") from None
+            raise CatalogBusyError.after(self.path, self._timeout_s) from None
 
     def _schema_ok(self) -> bool:
         """True if the tables exist with every column (no write lock needed then)."""
